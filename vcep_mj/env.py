@@ -1,0 +1,548 @@
+"""The path-planning world of the paper as a MuJoCo differential-drive Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from vcep_mj.layouts import (
+    NAMED_LAYOUTS,
+    Box,
+    Layout,
+    check_layout,
+    random_layout,
+)
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_SCENE = MODELS_DIR / "scene.xml"
+RAY_SITES = ("ray_left", "ray_front", "ray_right")
+RANGE_SENSORS = ("range_left", "range_front", "range_right")
+OBSTACLE_PREFIX = "obstacle_"
+OBSTACLE_HEIGHT_M = 0.3
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (see `PathPlanningEnv`)."""
+
+    progress: float = 5.0
+    """Reward per metre of goal distance gained in a step."""
+    goal_bonus: float = 10.0
+    """Reward on reaching the goal."""
+    collision_penalty: float = 5.0
+    """Penalty (subtracted) on a collision."""
+    step_cost: float = 0.01
+    """Penalty (subtracted) every step."""
+
+
+class PathPlanningEnv(gym.Env):
+    """Reach a goal in a walled arena of box obstacles, steering a differential-drive robot.
+
+    ## Description
+    The world of "Path planning based on improved DDPG" rebuilt in MuJoCo. A two-wheeled robot with a
+    passive ball caster drives at a constant forward speed; the policy only steers. It senses the
+    obstacles through three MuJoCo `rangefinder` rays (left-front, front, right-front) of range
+    `d_max`, and knows the goal's distance and bearing. A range below `d_min` is a collision, as is
+    real contact between the robot and a box or wall. Models: `models/robot.xml`, `models/scene.xml`.
+
+    ## Action Space
+    `Box(-1, 1, (1,), float32)`: the turn-rate command, as a fraction of `max_yaw_rate`. Positive
+    turns left (counter-clockwise seen from above). Each wheel's velocity servo gets the rate of
+    differential-drive kinematics, `v -/+ omega * track / 2` over the wheel radius, and the physics
+    runs `frame_skip` steps. Values outside [-1, 1] are clipped; NaN, inf or a shape other than
+    `(1,)` or `()` raise `ValueError`.
+
+    ## Observation Space
+    `Box(float32, (6,))`:
+
+    | index | observation                                | min | max | unit                          |
+    |-------|--------------------------------------------|-----|-----|-------------------------------|
+    | 0     | left-front range (`+ray_angle_deg`)        | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 1     | front range                                | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 2     | right-front range (`-ray_angle_deg`)       | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 3     | distance from robot centre to goal         | 0   | 1   | fraction of the arena diagonal|
+    | 4     | sin of goal bearing in the robot frame     | -1  | 1   | (bearing > 0: goal on the left)|
+    | 5     | cos of goal bearing in the robot frame     | -1  | 1   |                               |
+
+    Ranges are measured from the sensor mast at the front of the chassis, at 0.1 m height.
+
+    ## Rewards
+    `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
+    with `d` the goal distance in metres. On a respawn the progress term of that step is 0 (the jump
+    back to the start is not counted as lost progress). Each term is in `info["reward_terms"]`.
+
+    ## Starting State
+    The robot rests at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
+
+    ## Episode End
+    - Terminated with `info["is_success"] = True` when the robot centre is within `goal_radius` of
+      the goal.
+    - On a collision: `collision="respawn"` (the paper's behaviour) applies the penalty and puts the
+      robot back at its start pose, and the episode goes on; `collision="terminate"` ends it.
+    - Truncated by the time limit of the registration (`max_episode_steps`, 500 steps = 50 s).
+
+    `info` also holds `collided`, `collisions` (count this episode), `ranges_m`, `goal_distance_m`,
+    `position` (x, y), `yaw` and `layout` (name).
+
+    ## Arguments
+    | argument        | default     | meaning                                                        |
+    |-----------------|-------------|----------------------------------------------------------------|
+    | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
+    |                 |             | `"random"` (drawn at each reset) or a `Layout`/dict            |
+    | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
+    | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
+    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0                             |
+    | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
+    | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
+    | `ray_angle_deg` | 45          | angle of the side rays from the heading, in (0, 90]            |
+    | `goal_radius`   | 0.25        | success radius (m), > 0                                        |
+    | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
+    | `reward`        | defaults    | `RewardWeights`                                                |
+    | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
+    | `render_mode`   | None        | `"rgb_array"`                                                  |
+    | `width/height`  | 320 x 240   | frame size in pixels                                           |
+    | `camera`        | `"top"`     | `"top"`, `"follow"` or any camera of the scene                 |
+
+    `reset(options={"layout": ..., "start": (x, y, yaw), "goal": (x, y)})` overrides the layout, the
+    start pose or the goal for the episodes that follow (until another override).
+
+    ## Version History
+    - v0: first version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        layout: str | Layout | dict[str, Any] = "default",
+        collision: str = "respawn",
+        forward_speed: float = 0.5,
+        max_yaw_rate: float = 1.5,
+        d_min: float = 0.1,
+        d_max: float = 1.5,
+        ray_angle_deg: float = 45.0,
+        goal_radius: float = 0.25,
+        frame_skip: int = 10,
+        reward: RewardWeights | None = None,
+        model_path: str | Path | None = None,
+        render_mode: str | None = None,
+        width: int = 320,
+        height: int = 240,
+        camera: str = "top",
+    ) -> None:
+        for name, value in (
+            ("forward_speed", forward_speed),
+            ("max_yaw_rate", max_yaw_rate),
+            ("d_max", d_max),
+            ("goal_radius", goal_radius),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if not (math.isfinite(d_min) and d_min >= 0):
+            raise ValueError(f"d_min must be a finite number >= 0, got {d_min!r}")
+        if d_min >= d_max:
+            raise ValueError(f"d_min must be smaller than d_max, got d_min={d_min} >= d_max={d_max}")
+        if not (0 < ray_angle_deg <= 90):
+            raise ValueError(f"ray_angle_deg must be in (0, 90], got {ray_angle_deg!r}")
+        if collision not in ("respawn", "terminate"):
+            raise ValueError(f"collision must be 'respawn' or 'terminate', got {collision!r}")
+        if int(frame_skip) != frame_skip or frame_skip < 1:
+            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if width < 16 or height < 16:
+            raise ValueError(f"frame size must be at least 16 x 16 pixels, got {width} x {height}")
+
+        self.collision = collision
+        self.forward_speed = float(forward_speed)
+        self.max_yaw_rate = float(max_yaw_rate)
+        self.d_min = float(d_min)
+        self.d_max = float(d_max)
+        self.ray_angle_deg = float(ray_angle_deg)
+        self.goal_radius = float(goal_radius)
+        self.frame_skip = int(frame_skip)
+        self.weights = reward or RewardWeights()
+        self.render_mode = render_mode
+        self.width, self.height, self.camera = int(width), int(height), camera
+
+        self.model_path = Path(model_path) if model_path is not None else DEFAULT_SCENE
+        self._base_spec = _load_spec(self.model_path)
+        base_model = _compile(self._base_spec, self.model_path)
+        _require_names(base_model, self.model_path)
+        self.default_layout = _layout_from_model(base_model)
+        self.arena_half_m = float(base_model.geom("floor").size[0])
+        self.arena_diagonal_m = 2.0 * math.sqrt(2.0) * self.arena_half_m
+        self.control_dt = base_model.opt.timestep * self.frame_skip
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
+
+        self._layout_arg = self._resolve_layout_arg(layout)
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+        self._built_boxes: tuple[Box, ...] | None = None
+        self._renderer: mujoco.Renderer | None = None
+        self._scene_option = mujoco.MjvOption()
+        # The env draws its own rays (coloured by reading); MuJoCo's own ray lines would double them.
+        self._scene_option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+        self._start_override: tuple[float, float, float] | None = None
+        self._goal_override: tuple[float, float] | None = None
+        first = self.default_layout if self._layout_arg == "random" else self._layout_arg
+        self._set_layout(first)  # type: ignore[arg-type]
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        low = np.array([0, 0, 0, 0, -1, -1], dtype=np.float32)
+        self.observation_space = spaces.Box(low, np.ones(6, dtype=np.float32), dtype=np.float32)
+        self._prev_distance = 0.0
+        self._collisions = 0
+
+    # ----------------------------------------------------------------------------- model building
+    def _resolve_layout_arg(self, layout: str | Layout | dict[str, Any]) -> Layout | str:
+        if isinstance(layout, str):
+            if layout == "random":
+                return "random"
+            if layout == "default":
+                return self.default_layout
+            if layout not in NAMED_LAYOUTS:
+                allowed = ["default", "random", *NAMED_LAYOUTS]
+                raise ValueError(f"unknown layout {layout!r}; allowed: {allowed} or a Layout/dict")
+            resolved = NAMED_LAYOUTS[layout]
+        else:
+            resolved = Layout.from_dict(layout)
+        check_layout(resolved, self.arena_half_m)
+        return resolved
+
+    def _set_layout(self, layout: Layout) -> None:
+        """Make `layout` current, recompiling the model only if its boxes changed."""
+        if self.model is None or layout.boxes != self._built_boxes:
+            self._build_model(layout.boxes)
+        self.layout = layout
+        assert self.model is not None
+        self.model.site_pos[self._goal_site, :2] = layout.goal
+
+    def _build_model(self, boxes: tuple[Box, ...]) -> None:
+        # Obstacles are new geoms of a freshly compiled model, never moved geoms of an old one: moving
+        # a compiled geom leaves stale bounding volumes and the robot drives through the box.
+        if boxes == self.default_layout.boxes:
+            spec = self._base_spec
+        else:
+            spec = self._base_spec.copy()
+            for geom in list(spec.worldbody.geoms):
+                if geom.name.startswith(OBSTACLE_PREFIX):
+                    spec.delete(geom)
+            obstacle_class = spec.find_default("obstacle")
+            for i, b in enumerate(boxes):
+                spec.worldbody.add_geom(
+                    name=f"{OBSTACLE_PREFIX}{i}",
+                    type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[b.half_x, b.half_y, OBSTACLE_HEIGHT_M / 2],
+                    pos=[b.x, b.y, OBSTACLE_HEIGHT_M / 2],
+                    default=obstacle_class,
+                )
+        model = _compile(spec, self.model_path)
+        data = mujoco.MjData(model)
+        self._set_ray_angles(model)
+        self.model, self.data, self._built_boxes = model, data, boxes
+        self._index_model(model)
+        if self._renderer is not None:  # a renderer is bound to its model
+            self._renderer.close()
+            self._renderer = None
+
+    def _set_ray_angles(self, model: mujoco.MjModel) -> None:
+        for site, sign in (("ray_left", 1.0), ("ray_right", -1.0)):
+            yaw = sign * math.radians(self.ray_angle_deg)
+            zaxis = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+            quat = np.zeros(4)
+            mujoco.mju_quatZ2Vec(quat, zaxis)
+            model.site_quat[model.site(site).id] = quat
+
+    def _index_model(self, model: mujoco.MjModel) -> None:
+        """Cache ids and geom masks so that a step does no name look-ups."""
+        self._goal_site = model.site("goal").id
+        self._robot_body = model.body("robot").id
+        self._root_qpos = model.jnt_qposadr[model.joint("robot_root").id]
+        self._root_qvel = model.jnt_dofadr[model.joint("robot_root").id]
+        self._range_adr = np.array([model.sensor_adr[model.sensor(s).id] for s in RANGE_SENSORS])
+        self._ray_sites = np.array([model.site(s).id for s in RAY_SITES])
+        self._wheel_radius = float(model.geom("left_wheel").size[0])
+        self._track = float(abs(model.body("left_wheel").pos[1] - model.body("right_wheel").pos[1]))
+        self._wheel_joints = [model.joint(n).id for n in ("left_wheel", "right_wheel")]
+        self._caster_joint = model.joint("caster").id
+        self._caster_radius = float(model.geom("caster").size[0])
+        self._actuators = [model.actuator(n).id for n in ("left_wheel", "right_wheel")]
+        robot_bodies = {b for b in range(model.nbody) if _is_descendant(model, b, self._robot_body)}
+        self._robot_geom = np.isin(model.geom_bodyid, list(robot_bodies))
+        floor = model.geom("floor").id
+        self._solid_geom = (model.geom_bodyid == 0) & (np.arange(model.ngeom) != floor)
+        self._rest_height = float(-model.body("left_wheel").pos[2] + self._wheel_radius)
+
+    # ---------------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"layout", "start", "goal"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: layout, start, goal")
+        if "layout" in options:
+            self._layout_arg = self._resolve_layout_arg(options["layout"])
+            self._start_override = self._goal_override = None
+        if "start" in options:
+            self._start_override = _pose(options["start"], 3, "start")
+        if "goal" in options:
+            self._goal_override = _pose(options["goal"], 2, "goal")  # type: ignore[assignment]
+
+        if self._layout_arg == "random":
+            layout = random_layout(self.np_random, self.arena_half_m)
+        else:
+            layout = self._layout_arg  # type: ignore[assignment]
+        if self._start_override or self._goal_override:
+            layout = Layout(
+                layout.boxes, self._start_override or layout.start, self._goal_override or layout.goal, layout.name
+            )
+            check_layout(layout, self.arena_half_m)
+        self._set_layout(layout)
+
+        assert self.model is not None and self.data is not None
+        mujoco.mj_resetData(self.model, self.data)
+        self._place_robot()
+        self._collisions = 0
+        self._prev_distance = self._goal_distance()
+        obs, ranges = self._observe()
+        return obs, self._info(ranges, collided=False)
+
+    def step(self, action):
+        command = self._validate_action(action)
+        m, d = self.model, self.data
+        assert m is not None and d is not None
+        omega = command * self.max_yaw_rate
+        half = 0.5 * omega * self._track
+        d.ctrl[self._actuators[0]] = (self.forward_speed - half) / self._wheel_radius
+        d.ctrl[self._actuators[1]] = (self.forward_speed + half) / self._wheel_radius
+        mujoco.mj_step(m, d, nstep=self.frame_skip)
+
+        ranges = self._read_ranges()
+        distance = self._goal_distance()
+        reached = distance < self.goal_radius
+        collided = (not reached) and (bool(ranges.min() < self.d_min) or self._touching_solid())
+        w = self.weights
+        terms = {
+            "progress": w.progress * (self._prev_distance - distance),
+            "goal": w.goal_bonus if reached else 0.0,
+            "collision": -w.collision_penalty if collided else 0.0,
+            "step": -w.step_cost,
+        }
+        terminated = reached
+        if collided:
+            self._collisions += 1
+            if self.collision == "respawn":
+                terms["progress"] = 0.0
+                self._place_robot()
+                distance = self._goal_distance()
+            else:
+                terminated = True
+        self._prev_distance = distance
+        obs, ranges = self._observe()
+        info = self._info(ranges, collided)
+        info["reward_terms"] = terms
+        info["is_success"] = reached
+        return obs, float(sum(terms.values())), terminated, False, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
+            return None
+        assert self.model is not None and self.data is not None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        self._renderer.update_scene(self.data, camera=self.camera, scene_option=self._scene_option)
+        self._draw_rays(self._renderer.scene)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------------------- internals
+    def _validate_action(self, action: Any) -> float:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape not in ((1,), ()):
+            raise ValueError(f"action must have shape (1,) (a turn-rate command in [-1, 1]), got shape {a.shape}")
+        value = float(a.reshape(-1)[0])
+        if not math.isfinite(value):
+            raise ValueError(f"action must be finite (a turn-rate command in [-1, 1]), got {value}")
+        return min(1.0, max(-1.0, value))
+
+    def _place_robot(self) -> None:
+        """Put the robot at the start pose, rolling straight at the forward speed."""
+        m, d = self.model, self.data
+        assert m is not None and d is not None
+        x, y, yaw = self.layout.start
+        q, v = self._root_qpos, self._root_qvel
+        d.qpos[q : q + 3] = (x, y, self._rest_height)
+        d.qpos[q + 3 : q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        d.qvel[:] = 0.0
+        d.qvel[v : v + 2] = (self.forward_speed * math.cos(yaw), self.forward_speed * math.sin(yaw))
+        for j in self._wheel_joints:
+            d.qpos[m.jnt_qposadr[j]] = 0.0
+            d.qvel[m.jnt_dofadr[j]] = self.forward_speed / self._wheel_radius
+        cq, cv = m.jnt_qposadr[self._caster_joint], m.jnt_dofadr[self._caster_joint]
+        d.qpos[cq : cq + 4] = (1.0, 0.0, 0.0, 0.0)
+        d.qvel[cv + 1] = self.forward_speed / self._caster_radius  # rolling about its local y axis
+        d.ctrl[self._actuators] = self.forward_speed / self._wheel_radius
+        mujoco.mj_forward(m, d)  # sensors read 0 until the first forward pass
+
+    def _read_ranges(self) -> np.ndarray:
+        assert self.data is not None
+        raw = self.data.sensordata[self._range_adr]
+        # A rangefinder reads -1 when its ray hits nothing: that is "beyond d_max".
+        return np.where(raw < 0, self.d_max, np.minimum(raw, self.d_max))
+
+    def _touching_solid(self) -> bool:
+        d = self.data
+        assert d is not None
+        if d.ncon == 0:
+            return False
+        g = d.contact.geom[: d.ncon]
+        hits = (self._robot_geom[g[:, 0]] & self._solid_geom[g[:, 1]]) | (
+            self._robot_geom[g[:, 1]] & self._solid_geom[g[:, 0]]
+        )
+        return bool(hits.any())
+
+    def _goal_distance(self) -> float:
+        assert self.data is not None
+        p = self.data.xpos[self._robot_body]
+        return math.hypot(self.layout.goal[0] - p[0], self.layout.goal[1] - p[1])
+
+    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
+        assert self.data is not None
+        ranges = self._read_ranges()
+        p = self.data.xpos[self._robot_body]
+        rot = self.data.xmat[self._robot_body].reshape(3, 3)
+        dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
+        # Goal in the robot frame: project on the body's x (forward) and y (left) axes.
+        fx = rot[0, 0] * dx + rot[1, 0] * dy
+        fy = rot[0, 1] * dx + rot[1, 1] * dy
+        bearing = math.atan2(fy, fx)
+        distance = math.hypot(dx, dy)
+        obs = np.empty(6, dtype=np.float32)  # a fresh array: never a view of sensordata
+        obs[:3] = ranges / self.d_max
+        obs[3] = min(distance / self.arena_diagonal_m, 1.0)
+        obs[4] = math.sin(bearing)
+        obs[5] = math.cos(bearing)
+        return obs, ranges
+
+    def _info(self, ranges: np.ndarray, collided: bool) -> dict[str, Any]:
+        assert self.data is not None
+        p = self.data.xpos[self._robot_body]
+        rot = self.data.xmat[self._robot_body]
+        return {
+            "collided": collided,
+            "collisions": self._collisions,
+            "ranges_m": ranges.copy(),
+            "goal_distance_m": self._goal_distance(),
+            "position": (float(p[0]), float(p[1])),
+            "yaw": math.atan2(rot[3], rot[0]),
+            "layout": self.layout.name,
+            "is_success": False,
+        }
+
+    def _draw_rays(self, scene: mujoco.MjvScene) -> None:
+        """Add the three rays to the scene: green when clear, orange within d_max, red below d_min."""
+        assert self.data is not None
+        ranges = self._read_ranges()
+        for site, r in zip(self._ray_sites, ranges):
+            if scene.ngeom >= scene.maxgeom:
+                return
+            start = self.data.site_xpos[site].copy()
+            direction = self.data.site_xmat[site].reshape(3, 3)[:, 2]
+            end = start + r * direction
+            if r < self.d_min:
+                rgba = np.array([1.0, 0.0, 0.0, 1.0], dtype=np.float32)
+            elif r < self.d_max:
+                rgba = np.array([1.0, 0.55, 0.0, 1.0], dtype=np.float32)
+            else:
+                rgba = np.array([0.1, 0.8, 0.1, 1.0], dtype=np.float32)
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), rgba)
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.012, start, end)
+            scene.ngeom += 1
+
+
+# ----------------------------------------------------------------------------------- helpers
+def _load_spec(path: Path) -> mujoco.MjSpec:
+    if not path.is_file():
+        raise ValueError(f"MJCF file {str(path)!r} does not exist")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as err:  # mujoco raises ValueError with the parser's message
+        raise ValueError(f"malformed MJCF file {str(path)!r}: {err}") from None
+
+
+def _compile(spec: mujoco.MjSpec, path: Path) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except Exception as err:
+        raise ValueError(f"MJCF file {str(path)!r} does not compile: {err}") from None
+
+
+def _require_names(model: mujoco.MjModel, path: Path) -> None:
+    needed = {
+        mujoco.mjtObj.mjOBJ_SITE: ("goal", *RAY_SITES),
+        mujoco.mjtObj.mjOBJ_SENSOR: RANGE_SENSORS,
+        mujoco.mjtObj.mjOBJ_JOINT: ("robot_root", "left_wheel", "right_wheel", "caster"),
+        mujoco.mjtObj.mjOBJ_ACTUATOR: ("left_wheel", "right_wheel"),
+        mujoco.mjtObj.mjOBJ_BODY: ("robot", "left_wheel", "right_wheel"),
+        mujoco.mjtObj.mjOBJ_GEOM: ("floor", "left_wheel", "caster"),
+    }
+    missing = [
+        f"{mujoco.mjtObj(kind).name[6:].lower()} {name!r}"
+        for kind, names in needed.items()
+        for name in names
+        if mujoco.mj_name2id(model, kind, name) < 0
+    ]
+    if missing:
+        raise ValueError(f"MJCF file {str(path)!r} lacks what the env needs: {', '.join(missing)}")
+
+
+def _layout_from_model(model: mujoco.MjModel) -> Layout:
+    """Read the default layout from the scene: obstacle_* boxes, the robot's pose and the goal site."""
+    boxes = []
+    for g in range(model.ngeom):
+        if model.geom(g).name.startswith(OBSTACLE_PREFIX):
+            if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or model.geom_bodyid[g] != 0:
+                raise ValueError(f"obstacle geom {model.geom(g).name!r} must be a box directly under worldbody")
+            quat = model.geom_quat[g]
+            if abs(abs(quat[0]) - 1.0) > 1e-9:
+                raise ValueError(f"obstacle geom {model.geom(g).name!r} must be axis-aligned (no rotation)")
+            x, y = model.geom_pos[g, :2]
+            hx, hy = model.geom_size[g, :2]
+            boxes.append(Box(float(x), float(y), float(hx), float(hy)))
+    robot = model.body("robot")
+    w, _, _, z = robot.quat
+    start = (float(robot.pos[0]), float(robot.pos[1]), 2.0 * math.atan2(z, w))
+    goal = model.site("goal").pos
+    return Layout(tuple(boxes), start, (float(goal[0]), float(goal[1])), "default")
+
+
+def _is_descendant(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def _pose(value: Any, n: int, label: str) -> tuple[float, ...]:
+    try:
+        pose = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"reset option {label!r} must be {n} numbers, got {value!r}") from None
+    if len(pose) != n or not all(math.isfinite(v) for v in pose):
+        raise ValueError(f"reset option {label!r} must be {n} finite numbers, got {value!r}")
+    return pose
