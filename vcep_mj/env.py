@@ -456,7 +456,7 @@ class PathPlanningEnv(gym.Env):
         """Add the three rays to the scene: green when clear, orange within d_max, red below d_min."""
         assert self.data is not None
         ranges = self._read_ranges()
-        for site, r in zip(self._ray_sites, ranges):
+        for site, r in zip(self._ray_sites, ranges, strict=True):
             if scene.ngeom >= scene.maxgeom:
                 return
             start = self.data.site_xpos[site].copy()

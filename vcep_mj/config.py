@@ -1,0 +1,153 @@
+"""Every hyperparameter of a training run, in one dataclass (CleanRL's habit).
+
+`scripts/train.py` turns each field into a command-line flag; its docstring becomes the flag's help.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+from vcep_mj.buffer import VARIANTS
+
+
+@dataclass
+class Config:
+    # ---- run
+    variant: str = "vcep"
+    """Replay-capacity variant: nature (fixed C0), other (two-phase) or vcep (learning curve)."""
+    episodes: int = 200
+    """Training episodes (the paper: 100, 500, 1000, 1500, 2000)."""
+    seed: int = 0
+    """Seed of everything: networks, noise, replay sampling, env."""
+    # ---- environment
+    layout: str = "default"
+    """Training layout: default, random, or a name in vcep_mj.layouts.NAMED_LAYOUTS."""
+    collision: str = "respawn"
+    """respawn (the paper: penalty, back to start, episode goes on) or terminate."""
+    max_episode_steps: int = 300
+    """Time limit per episode in env steps (0.1 s each)."""
+    # ---- networks and optimisation
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of actor and critic (the paper: two layers)."""
+    actor_lr: float = 1e-3
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic."""
+    gamma: float = 0.9
+    """Discount factor (the paper: 0.9)."""
+    tau: float = 0.01
+    """Soft target update rate: target <- tau * online + (1 - tau) * target."""
+    batch_size: int = 64
+    """Minibatch size (phase two of `other` may scale it by other_batch_factor)."""
+    learning_starts: int = 500
+    """Env steps of uniform-random actions before learning starts."""
+    gradient_steps: int = 1
+    """Gradient steps per env step once learning has started."""
+    # ---- exploration
+    noise: str = "gaussian"
+    """Exploration noise: gaussian or ou (Ornstein-Uhlenbeck)."""
+    noise_std: float = 0.3
+    """Initial noise scale (action units, actions lie in [-1, 1])."""
+    noise_decay: float = 0.99
+    """Noise scale multiplier per episode."""
+    noise_min_std: float = 0.05
+    """Floor of the decayed noise scale."""
+    ou_theta: float = 0.15
+    """Mean reversion of the OU process."""
+    # ---- replay capacity
+    buffer_c0: int = 2000
+    """Initial replay capacity C0 (the paper: 2000)."""
+    capacity_gamma: float = 0.9
+    """gamma of the vcep law C_i = C0 (1/k) i^(-lg gamma / lg 2) (the paper: the discount, 0.9)."""
+    capacity_k: float = 1.0
+    """k of the vcep law (the paper: 1)."""
+    capacity_ceiling: int | None = None
+    """Optional upper bound on the vcep capacity."""
+    other_switch_episode: int | None = None
+    """Episode at which `other` switches to its second phase (default: half the episode budget)."""
+    other_capacity_factor: float = 2.0
+    """Capacity multiplier of `other`'s second phase."""
+    other_batch_factor: float = 1.0
+    """Batch-size multiplier of `other`'s second phase."""
+    # ---- logging, evaluation, checkpoints (used by scripts/train.py)
+    eval_every: int = 50
+    """Deterministic evaluation every N training episodes (0: only at the end)."""
+    eval_episodes: int = 5
+    """Episodes per evaluation."""
+    eval_layouts: tuple[str, ...] = ("default",)
+    """Layouts of the periodic evaluations."""
+    checkpoint_every: int = 25
+    """Checkpoint every N episodes (and at the end)."""
+    video: bool = True
+    """Write an mp4 and an MCAP of the first episode of each evaluation."""
+    video_width: int = 320
+    """Frame width of the videos (pixels)."""
+    video_height: int = 240
+    """Frame height of the videos (pixels)."""
+    torch_threads: int = 1
+    """torch intra-op threads (1 is fastest for small networks)."""
+    extra: dict = field(default_factory=dict)
+    """Free-form notes stored with the run."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad value and what is allowed."""
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if self.noise not in ("gaussian", "ou"):
+            raise ValueError(f"noise must be 'gaussian' or 'ou', got {self.noise!r}")
+        if self.collision not in ("respawn", "terminate"):
+            raise ValueError(f"collision must be 'respawn' or 'terminate', got {self.collision!r}")
+        for name in ("episodes", "max_episode_steps", "batch_size", "gradient_steps", "buffer_c0", "eval_episodes"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("learning_starts", "eval_every", "checkpoint_every", "torch_threads"):
+            value = getattr(self, name)
+            if int(value) != value or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if not (0.0 < self.gamma < 1.0):
+            raise ValueError(f"gamma must be in the open interval (0, 1), got {self.gamma!r}")
+        if not (0.0 < self.capacity_gamma < 1.0):
+            raise ValueError(f"capacity_gamma must be in the open interval (0, 1), got {self.capacity_gamma!r}")
+        if not (0.0 < self.tau <= 1.0):
+            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
+        for name in ("actor_lr", "critic_lr", "capacity_k"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("noise_std", "noise_min_std", "ou_theta"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (0.0 < self.noise_decay <= 1.0):
+            raise ValueError(f"noise_decay must be in (0, 1], got {self.noise_decay!r}")
+        if not self.hidden_sizes or any(int(h) != h or h < 1 for h in self.hidden_sizes):
+            raise ValueError(f"hidden_sizes must be one or more integers >= 1, got {self.hidden_sizes!r}")
+        if self.video_width % 16 or self.video_height % 16 or self.video_width < 16 or self.video_height < 16:
+            raise ValueError(
+                f"video size must be positive multiples of 16 pixels, got {self.video_width} x {self.video_height}"
+            )
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        d["eval_layouts"] = list(self.eval_layouts)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Config:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown config keys {sorted(unknown)}")
+        d = dict(d)
+        if "hidden_sizes" in d:
+            d["hidden_sizes"] = tuple(d["hidden_sizes"])
+        if "eval_layouts" in d:
+            d["eval_layouts"] = tuple(d["eval_layouts"])
+        return cls(**d)

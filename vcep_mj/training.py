@@ -1,0 +1,159 @@
+"""The training and evaluation loops that scripts share: one episode at a time, nothing written to disk."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from vcep_mj import ENV_ID
+from vcep_mj.config import Config
+from vcep_mj.ddpg import DDPG
+from vcep_mj.layouts import shortest_path_length
+
+Policy = Callable[[np.ndarray], np.ndarray]
+# Called after every env step of an episode: (env, action, reward, info).
+StepHook = Callable[[gym.Env, np.ndarray, float, dict], None]
+
+
+def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
+    """The registered env with the run's layout, collision mode and time limit."""
+    return gym.make(
+        ENV_ID,
+        layout=layout or cfg.layout,
+        collision=cfg.collision,
+        max_episode_steps=cfg.max_episode_steps,
+        **kwargs,
+    )
+
+
+def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
+    """The env seed of one episode: a function of (run seed, episode, stream) only, so a resumed run
+    sees the same episodes as an uninterrupted one. Stream 0 trains, 1 evaluates."""
+    return int(np.random.SeedSequence([seed, episode, stream]).generate_state(1)[0])
+
+
+@dataclass
+class EpisodeStats:
+    episode: int
+    steps: int
+    episode_return: float
+    success: bool
+    collisions: int
+    path_length_m: float
+    capacity: int = 0
+    buffer_size: int = 0
+    batch_size: int = 0
+    critic_loss: float = math.nan
+    actor_loss: float = math.nan
+    shortest_path_m: float = math.nan
+    spl: float = 0.0
+    wall_s: float = 0.0
+
+    def as_row(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _spl(success: bool, shortest: float, actual: float) -> float:
+    """Success weighted by path length (Anderson et al. 2018): S * l / max(p, l)."""
+    if not success or not math.isfinite(shortest):
+        return 0.0
+    return shortest / max(actual, shortest)
+
+
+def run_episode(
+    env: gym.Env,
+    act: Callable[[np.ndarray], np.ndarray],
+    seed: int | None,
+    on_step: StepHook | None = None,
+    on_transition: Callable[[np.ndarray, np.ndarray, float, np.ndarray, bool], None] | None = None,
+    episode: int = 0,
+) -> EpisodeStats:
+    """Run one episode with `act`; `on_transition` sees (obs, action, reward, next_obs, terminated)."""
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    base = env.unwrapped
+    shortest = shortest_path_length(base.layout, base.arena_half_m)
+    prev = np.array(info["position"])
+    total, length, steps = 0.0, 0.0, 0
+    while True:
+        action = act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if on_transition is not None:
+            on_transition(obs, action, reward, next_obs, terminated)
+        if on_step is not None:
+            on_step(env, action, reward, info)
+        pos = np.array(info["position"])
+        if not info["collided"]:  # a respawn jump is not driven path
+            length += float(np.linalg.norm(pos - prev))
+        prev = pos
+        total += reward
+        steps += 1
+        obs = next_obs
+        if terminated or truncated:
+            break
+    success = bool(info["is_success"])
+    return EpisodeStats(
+        episode=episode,
+        steps=steps,
+        episode_return=total,
+        success=success,
+        collisions=int(info["collisions"]),
+        path_length_m=length,
+        shortest_path_m=shortest,
+        spl=_spl(success, shortest, length),
+        wall_s=time.perf_counter() - t0,
+    )
+
+
+def train_episode(env: gym.Env, agent: DDPG, episode: int, on_step: StepHook | None = None) -> EpisodeStats:
+    """One training episode (1-based `episode`): schedule, explore, store, learn."""
+    agent.begin_episode(episode)
+    stats = run_episode(
+        env,
+        lambda o: agent.act(o, explore=True),
+        seed=episode_seed(agent.cfg.seed, episode),
+        on_step=on_step,
+        on_transition=agent.observe,
+        episode=episode,
+    )
+    stats.capacity = agent.buffer.capacity
+    stats.buffer_size = len(agent.buffer)
+    stats.batch_size = agent.batch_size
+    stats.critic_loss = agent.last_losses["critic_loss"]
+    stats.actor_loss = agent.last_losses["actor_loss"]
+    return stats
+
+
+def evaluate(
+    env: gym.Env,
+    act: Callable[[np.ndarray], np.ndarray],
+    episodes: int,
+    seed: int,
+    reset_policy: Callable[[], None] | None = None,
+    on_step_first: StepHook | None = None,
+) -> dict[str, float]:
+    """Deterministic evaluation: mean success rate, collisions, path length, SPL and return."""
+    rows = []
+    for i in range(episodes):
+        if reset_policy is not None:
+            reset_policy()
+        rows.append(run_episode(env, act, episode_seed(seed, i, stream=1), on_step_first if i == 0 else None))
+    return summarize(rows)
+
+
+def summarize(rows: list[EpisodeStats]) -> dict[str, float]:
+    return {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r.success for r in rows])),
+        "collisions": float(np.mean([r.collisions for r in rows])),
+        "path_length_m": float(np.mean([r.path_length_m for r in rows])),
+        "spl": float(np.mean([r.spl for r in rows])),
+        "return": float(np.mean([r.episode_return for r in rows])),
+        "steps": float(np.mean([r.steps for r in rows])),
+    }
