@@ -1,0 +1,168 @@
+"""DDPG: the update's formulas, checkpoints, determinism, resume, and learning a tiny task."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from vcep_mj.buffer import Batch
+from vcep_mj.config import Config
+from vcep_mj.ddpg import DDPG, soft_update
+from vcep_mj.training import make_env, train_episode
+
+TINY = dict(episodes=6, max_episode_steps=25, learning_starts=40, batch_size=16, hidden_sizes=(16, 16), buffer_c0=60)
+
+
+def _batch(n=32, obs_dim=6, seed=0) -> Batch:
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        torch.rand(n, obs_dim, generator=g),
+        torch.rand(n, 1, generator=g) * 2 - 1,
+        torch.rand(n, 1, generator=g),
+        torch.rand(n, obs_dim, generator=g),
+        (torch.rand(n, 1, generator=g) < 0.2).float(),
+    )
+
+
+def test_critic_loss_falls_on_a_fixed_batch():
+    agent = DDPG(6, 1, Config(seed=0))
+    batch = _batch()
+    losses = [agent.update(batch)["critic_loss"] for _ in range(200)]
+    assert losses[-1] < 0.2 * losses[0]
+
+
+def test_soft_update_matches_formula():
+    a, b = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.clone() for p in a.parameters()]
+    soft_update(a, b, 0.1)
+    for t, old, o in zip(a.parameters(), before, b.parameters(), strict=True):
+        torch.testing.assert_close(t, 0.1 * o + 0.9 * old)
+
+
+def test_target_uses_termination_not_truncation():
+    agent = DDPG(6, 1, Config(seed=0, gamma=0.5))
+    batch = _batch()
+    with torch.no_grad():
+        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
+        expected = batch.rewards + 0.5 * (1 - batch.terminated) * next_q
+        q = agent.critic(batch.obs, batch.actions)
+    loss = agent.update(batch)["critic_loss"]
+    assert loss == pytest.approx(float(((q - expected) ** 2).mean()), rel=1e-5)
+
+
+def test_variant_sets_capacity_schedule():
+    for variant, cap in (("nature", 2000), ("other", 4000), ("vcep", 5715)):
+        agent = DDPG(6, 1, Config(variant=variant, episodes=1000, seed=0))
+        agent.begin_episode(1000)
+        assert agent.buffer.capacity == cap
+
+
+def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
+    cfg = Config(seed=1, **TINY)
+    env = make_env(cfg)
+    agent = DDPG(6, 1, cfg)
+    for ep in (1, 2, 3):
+        train_episode(env, agent, ep)
+    agent.save(tmp_path / "ckpt.pt")
+    loaded, _ = DDPG.load(tmp_path / "ckpt.pt", obs_dim=6, action_dim=1)
+    obs = np.random.default_rng(0).uniform(0, 1, size=(20, 6)).astype(np.float32)
+    for o in obs:
+        np.testing.assert_array_equal(agent.act(o), loaded.act(o))
+    assert len(loaded.buffer) == len(agent.buffer) and loaded.env_steps == agent.env_steps
+
+
+def _train(cfg, episodes, agent=None, start=1):
+    env = make_env(cfg)
+    agent = agent or DDPG(6, 1, cfg)
+    rows = [train_episode(env, agent, ep).episode_return for ep in range(start, episodes + 1)]
+    return agent, rows
+
+
+def test_same_seed_same_run_and_resume_equals_uninterrupted(tmp_path):
+    cfg = Config(seed=3, **TINY)
+    full, full_returns = _train(cfg, 6)
+    again, again_returns = _train(cfg, 6)
+    assert full_returns == again_returns
+
+    half, first = _train(cfg, 3)
+    half.save(tmp_path / "half.pt")
+    del half
+    resumed, _ = DDPG.load(tmp_path / "half.pt")
+    resumed, second = _train(cfg, 6, agent=resumed, start=4)
+    assert first + second == full_returns
+    for p, q in zip(full.actor.parameters(), resumed.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_corrupt_or_foreign_checkpoint_is_rejected(tmp_path):
+    (tmp_path / "bad.pt").write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="corrupt"):
+        DDPG.load(tmp_path / "bad.pt")
+    torch.save({"hello": torch.zeros(1)}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="not a vcep-mj checkpoint"):
+        DDPG.load(tmp_path / "foreign.pt")
+    DDPG(6, 1, Config(seed=0)).save(tmp_path / "ok.pt")
+    with pytest.raises(ValueError, match="observations of size 6, the env has 8"):
+        DDPG.load(tmp_path / "ok.pt", obs_dim=8)
+
+
+def test_checkpoint_loads_with_weights_only(tmp_path):
+    DDPG(6, 1, Config(seed=0)).save(tmp_path / "ok.pt")
+    state = torch.load(tmp_path / "ok.pt", weights_only=True)
+    assert state["format"] == "vcep-mj-checkpoint"
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"gamma": 1.0}, "gamma"),
+        ({"capacity_gamma": 0.0}, "capacity_gamma"),
+        ({"buffer_c0": 0}, "buffer_c0"),
+        ({"variant": "fancy"}, "variant"),
+        ({"tau": 0.0}, "tau"),
+        ({"hidden_sizes": ()}, "hidden_sizes"),
+    ],
+)
+def test_bad_config_is_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Config(**kwargs)
+
+
+class PointTo0(gym.Env):
+    """1-D: x' = x + 0.2 a, reward -x^2; the optimal policy drives x to 0."""
+
+    observation_space = spaces.Box(-2, 2, (1,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = self.np_random.uniform(-1, 1)
+        return np.array([self.x], np.float32), {}
+
+    def step(self, action):
+        self.x = float(np.clip(self.x + 0.2 * float(action[0]), -2, 2))
+        return np.array([self.x], np.float32), -self.x**2, False, False, {}
+
+
+def test_ddpg_solves_a_small_1d_control_task():
+    cfg = Config(seed=0, learning_starts=200, batch_size=32, hidden_sizes=(32, 32), noise_std=0.3, gamma=0.9)
+    agent = DDPG(1, 1, cfg)
+    env = gym.wrappers.TimeLimit(PointTo0(), 30)
+    for ep in range(1, 81):
+        agent.begin_episode(ep)
+        obs, _ = env.reset(seed=ep)
+        done = False
+        while not done:
+            a = agent.act(obs, explore=True)
+            nxt, r, term, trunc, _ = env.step(a)
+            agent.observe(obs, a, r, nxt, term)
+            obs, done = nxt, term or trunc
+    for x0 in (-0.9, -0.4, 0.5, 0.9):
+        env.unwrapped.x = x0
+        obs = np.array([x0], np.float32)
+        for _ in range(15):
+            obs, *_ = env.step(agent.act(obs))
+        assert abs(obs[0]) < 0.1, x0

@@ -1,0 +1,313 @@
+"""The environment against physics: rays, speeds, collisions, goal, layouts, bad input, rendering."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import vcep_mj
+from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.env import PathPlanningEnv
+from vcep_mj.layouts import HELDOUT_LAYOUTS, NAMED_LAYOUTS, Box, Layout, has_free_path, shortest_path_length
+
+EMPTY_CENTRE = {"boxes": [], "start": [0.0, 0.0, 0.0], "goal": [2.0, 2.0]}
+
+
+def test_check_env_passes_for_registered_env():
+    env = gym.make(vcep_mj.ENV_ID, render_mode="rgb_array")
+    check_env(env.unwrapped)
+    env.close()
+
+
+def test_same_seed_gives_identical_trajectories():
+    def rollout(seed):
+        env = PathPlanningEnv(layout="random")
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        traj = [obs]
+        for _ in range(60):
+            obs, *_ = env.step(rng.uniform(-1, 1, size=1))
+            traj.append(obs)
+        return np.array(traj)
+
+    np.testing.assert_array_equal(rollout(3), rollout(3))
+    assert not np.array_equal(rollout(3), rollout(4))
+
+
+@pytest.mark.parametrize("distance", [0.3, 0.75, 1.2])
+def test_front_range_reads_distance_to_wall(distance):
+    env = PathPlanningEnv()
+    sensor_x = 0.12  # ray_front site in models/robot.xml, ahead of the robot centre
+    wall_face = sensor_x + distance
+    layout = {"boxes": [[wall_face + 0.1, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    obs, info = env.reset(options={"layout": layout})
+    assert info["ranges_m"][1] == pytest.approx(distance, abs=0.01)
+    assert obs[1] == pytest.approx(distance / env.d_max, abs=0.01 / env.d_max)
+
+
+def test_side_rays_see_only_their_own_side():
+    env = PathPlanningEnv()
+    left_wall = {"boxes": [[0.5, 0.5, 0.3, 0.05]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    obs, info = env.reset(options={"layout": left_wall})
+    assert info["ranges_m"][0] < env.d_max and obs[0] < 1.0  # left sees it
+    assert obs[1] == 1.0 and obs[2] == 1.0  # front and right miss
+    right_wall = {"boxes": [[0.5, -0.5, 0.3, 0.05]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    obs, info = env.reset(options={"layout": right_wall})
+    assert obs[2] < 1.0 and obs[0] == 1.0 and obs[1] == 1.0
+
+
+def test_ray_angle_is_configurable():
+    env = PathPlanningEnv(ray_angle_deg=30.0)
+    # A wall at x = 1 m ahead: a side ray at 30 deg from the mast at x = 0.12 reads 0.88 / cos(30).
+    layout = {"boxes": [[1.1, 0.0, 0.1, 2.0]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    _, info = env.reset(options={"layout": layout})
+    assert info["ranges_m"][0] == pytest.approx(0.88 / math.cos(math.radians(30)), abs=0.01)
+
+
+def _steady_state(env, action, steps=40, skip=15):
+    env.reset(options={"layout": EMPTY_CENTRE})
+    d, m = env.data, env.model
+    vel, gyro = m.sensor("body_velocity").adr[0], m.sensor("body_gyro").adr[0]
+    v, w = [], []
+    for i in range(steps):
+        env.step(np.array([action]))
+        if i >= skip:
+            v.append(d.sensordata[vel])
+            w.append(d.sensordata[gyro + 2])
+    return float(np.mean(v)), float(np.mean(w))
+
+
+@pytest.mark.parametrize("action", [0.0, 0.5, -0.5, 1.0])
+def test_measured_speed_and_yaw_rate_match_commands(action):
+    env = PathPlanningEnv(collision="terminate")
+    v, w = _steady_state(env, action)
+    assert v == pytest.approx(env.forward_speed, rel=0.05)
+    if action == 0.0:
+        assert abs(w) < 0.01
+    else:
+        assert w == pytest.approx(action * env.max_yaw_rate, rel=0.10)
+    # never tips: the chassis z axis stays upright
+    assert env.data.xmat[env.model.body("robot").id][8] > 0.99
+
+
+def test_positive_action_turns_left():
+    env = PathPlanningEnv()
+    _, info = env.reset(options={"layout": EMPTY_CENTRE})
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.array([0.8]))
+    assert info["yaw"] > 0.3
+    assert info["position"][1] > 0.0
+
+
+def _drive_into_wall(collision):
+    env = PathPlanningEnv(collision=collision)
+    layout = {"boxes": [[1.0, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    env.reset(options={"layout": layout})
+    for t in range(100):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0]))
+        if info["collided"]:
+            return env, t, obs, reward, terminated, info
+    raise AssertionError("the robot never collided with the wall ahead")
+
+
+def test_collision_respawns_robot_and_episode_goes_on():
+    env, t, obs, reward, terminated, info = _drive_into_wall("respawn")
+    assert not terminated
+    assert info["position"] == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert info["collisions"] == 1
+    assert info["reward_terms"]["collision"] == -env.weights.collision_penalty
+    assert info["reward_terms"]["progress"] == 0.0
+    # 1.0 - 0.1 (face) - 0.12 (mast) - d_min = 0.68 m at 0.05 m per step: about 14 steps
+    assert 10 <= t <= 16
+
+
+def test_collision_terminates_when_configured():
+    _, _, _, _, terminated, info = _drive_into_wall("terminate")
+    assert terminated and not info["is_success"]
+
+
+def test_contact_is_a_collision_even_without_a_short_ray():
+    # With d_min = 0 only real contact counts: the chassis must still be stopped by the box.
+    env = PathPlanningEnv(d_min=0.0, collision="terminate")
+    layout = {"boxes": [[0.0, 0.6, 1.0, 0.1]], "start": [0.0, 0.0, math.pi / 2], "goal": [-2.0, -2.0]}
+    env.reset(options={"layout": layout})
+    for _ in range(30):
+        _, _, terminated, _, info = env.step(np.array([0.0]))
+        if terminated:
+            break
+    assert info["collided"] and terminated
+    assert info["position"][1] < 0.5 - 0.08 + 0.02  # stopped at the box face, not through it
+
+
+def test_reaching_goal_terminates_with_success():
+    env = PathPlanningEnv()
+    env.reset(options={"layout": {"boxes": [], "start": [0.0, 0.0, 0.0], "goal": [1.0, 0.0]}})
+    for _ in range(40):
+        _, reward, terminated, _, info = env.step(np.array([0.0]))
+        if terminated:
+            break
+    assert terminated and info["is_success"]
+    assert info["reward_terms"]["goal"] == env.weights.goal_bonus
+    assert info["goal_distance_m"] < env.goal_radius
+
+
+def test_time_limit_truncates():
+    env = gym.make(vcep_mj.ENV_ID, max_episode_steps=7)
+    env.reset(seed=0, options={"layout": "empty"})
+    for i in range(7):
+        _, _, terminated, truncated, _ = env.step(np.array([1.0]))  # circles, never reaches the goal
+        assert not terminated
+        assert truncated == (i == 6)
+
+
+def test_random_layouts_are_feasible_and_differ():
+    env = PathPlanningEnv(layout="random")
+    seen = set()
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert has_free_path(env.layout, env.arena_half_m)
+        seen.add(env.layout.boxes)
+    assert len(seen) == 20
+
+
+def test_robot_cannot_drive_through_a_moved_box():
+    env = PathPlanningEnv(layout="random", d_min=0.0, collision="terminate")
+    # After a random layout, put a box straight ahead with an explicit layout and drive at it.
+    env.reset(seed=1)
+    env.reset(options={"layout": {"boxes": [[1.0, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [-2, -2]}})
+    for _ in range(40):
+        _, _, terminated, _, info = env.step(np.array([0.0]))
+        if terminated:
+            break
+    assert terminated and info["collided"]
+    assert info["position"][0] < 0.9 - 0.12 + 0.02
+
+
+def test_named_layouts_are_feasible():
+    env = PathPlanningEnv()
+    for name in ["default", *NAMED_LAYOUTS]:
+        env.reset(options={"layout": name})
+        assert math.isfinite(shortest_path_length(env.layout, env.arena_half_m)), name
+    assert HELDOUT_LAYOUTS
+
+
+def test_default_layout_blocks_the_straight_line():
+    env = PathPlanningEnv()
+    lay = env.default_layout
+    assert len(lay.boxes) >= 3
+    ts = np.linspace(0, 1, 200)
+    line = [(lay.start[0] + t * (lay.goal[0] - lay.start[0]), lay.start[1] + t * (lay.goal[1] - lay.start[1])) for t in ts]
+    assert any(b.contains(x, y) for b in lay.boxes for x, y in line)
+
+
+def test_shortest_path_of_empty_arena_is_the_straight_line():
+    lay = Layout((), (-2.0, -2.0, 0.0), (2.0, 2.0))
+    assert shortest_path_length(lay, 2.5) == pytest.approx(4 * math.sqrt(2), rel=0.02)
+
+
+def test_scripted_baseline_reaches_goal_on_default_layout():
+    env = gym.make(vcep_mj.ENV_ID)
+    policy = ScriptedPolicy()
+    obs, _ = env.reset(seed=0)
+    for _ in range(500):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    assert info["is_success"] and info["collisions"] == 0
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        (np.array([np.nan]), "finite"),
+        (np.array([np.inf]), "finite"),
+        (np.array([0.1, 0.2]), "shape"),
+        (np.zeros((1, 1)), "shape"),
+    ],
+)
+def test_bad_action_is_rejected(action, match):
+    env = PathPlanningEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+def test_out_of_range_action_is_clipped():
+    a, b = PathPlanningEnv(), PathPlanningEnv()
+    a.reset(seed=0)
+    b.reset(seed=0)
+    oa, *_ = a.step(np.array([5.0]))
+    ob, *_ = b.step(np.array([1.0]))
+    np.testing.assert_array_equal(oa, ob)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"d_min": 1.5, "d_max": 1.0}, "d_min must be smaller than d_max"),
+        ({"d_min": 1.0, "d_max": 1.0}, "d_min must be smaller than d_max"),
+        ({"forward_speed": 0.0}, "forward_speed"),
+        ({"forward_speed": -1.0}, "forward_speed"),
+        ({"d_max": -1.0}, "d_max"),
+        ({"layout": "nowhere"}, "unknown layout 'nowhere'"),
+        ({"collision": "bounce"}, "collision"),
+        ({"layout": {"boxes": [[-2.0, -2.0, 0.3, 0.3]], "start": [-2.0, -2.0, 0.0], "goal": [2, 2]}}, "infeasible"),
+        ({"layout": {"boxes": [[2.0, 2.0, 0.3, 0.3]], "start": [-2.0, -2.0, 0.0], "goal": [2, 2]}}, "goal"),
+        ({"model_path": "/nonexistent/scene.xml"}, "does not exist"),
+    ],
+)
+def test_bad_arguments_are_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PathPlanningEnv(**kwargs)
+
+
+def test_malformed_mjcf_is_rejected(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><geom type='box' size='1 1'</worldbody></mujoco>")
+    with pytest.raises(ValueError, match="malformed MJCF"):
+        PathPlanningEnv(model_path=bad)
+    lacking = tmp_path / "lacking.xml"
+    lacking.write_text("<mujoco><worldbody><geom name='floor' type='plane' size='1 1 1'/></worldbody></mujoco>")
+    with pytest.raises(ValueError, match="lacks what the env needs"):
+        PathPlanningEnv(model_path=lacking)
+
+
+def test_infeasible_explicit_layout_in_reset_is_rejected():
+    env = PathPlanningEnv()
+    with pytest.raises(ValueError, match="infeasible"):
+        env.reset(options={"layout": {"boxes": [[0, 0, 0.5, 0.5]], "start": [0.1, 0.1, 0.0], "goal": [2, 2]}})
+    with pytest.raises(ValueError, match="Box half extents"):
+        Box(0, 0, -1, 1)
+
+
+def test_render_fps_equals_control_rate():
+    env = PathPlanningEnv(frame_skip=5)
+    assert env.metadata["render_fps"] == round(1 / (env.model.opt.timestep * 5))
+
+
+def test_rendered_frame_is_not_blank_and_shows_robot_and_rays():
+    env = PathPlanningEnv(render_mode="rgb_array", width=320, height=240)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10
+    # The robot is the only blue thing. Where it appears must match the top camera's projection of
+    # its position (pinhole camera looking straight down, vertical field of view cam_fovy).
+    blue = (frame[..., 2].astype(int) - frame[..., 0] > 80) & (frame[..., 2] > 150)
+    assert blue.sum() > 20
+    rows, cols = np.nonzero(blue)
+    cam = env.model.camera("top")
+    half_view_m = cam.pos[2] * math.tan(math.radians(env.model.cam_fovy[cam.id] / 2))
+    px_per_m = 120 / half_view_m
+    x, y = env.layout.start[:2]
+    assert cols.mean() == pytest.approx(160 + x * px_per_m, abs=4)
+    assert rows.mean() == pytest.approx(120 - y * px_per_m, abs=4)
+    # The rays are drawn: orange where they see something, green where they miss.
+    orange = (frame[..., 0] > 200) & (frame[..., 1] > 80) & (frame[..., 1] < 180) & (frame[..., 2] < 60)
+    green = (frame[..., 1] > 150) & (frame[..., 0] < 90) & (frame[..., 2] < 90)
+    assert orange.sum() + green.sum() > 20
+    env.close()
