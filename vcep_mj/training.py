@@ -17,7 +17,7 @@ from vcep_mj.ddpg import DDPG
 from vcep_mj.layouts import shortest_path_length
 
 Policy = Callable[[np.ndarray], np.ndarray]
-# Called after every env step of an episode: (env, action, reward, info).
+# Called after reset (action None, reward 0) and after every env step: (env, action, reward, info).
 StepHook = Callable[[gym.Env, np.ndarray, float, dict], None]
 
 
@@ -79,6 +79,8 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     shortest = shortest_path_length(base.layout, base.arena_half_m)
+    if on_step is not None:
+        on_step(env, None, 0.0, info)
     prev = np.array(info["position"])
     total, length, steps = 0.0, 0.0, 0
     while True:

@@ -1,0 +1,62 @@
+"""Train DDPG (nature, other or vcep replay capacity) on the path-planning env.
+
+    python scripts/train.py                          # default variant on the default scene
+    python scripts/train.py --variant nature --episodes 500 --seed 3
+    python scripts/train.py --resume runs/<name>     # continue exactly from the last checkpoint
+
+Every flag comes from `vcep_mj.config.Config`. Ctrl-C (or SIGTERM) writes a checkpoint, closes the
+recording in progress and prints how to resume. Exit code 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from vcep_mj.cli import UsageError, add_config_flags, config_from_args, fail, given_flags  # noqa: E402
+from vcep_mj.run import Interrupted, Run  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of run folders (default: runs)")
+    parser.add_argument("--name", type=str, default=None, help="run folder name (default: <variant>_seed<seed>_<time>)")
+    parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue this run")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing run folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_config_flags(parser)
+    args = parser.parse_args(argv)
+    try:
+        if args.resume is not None:
+            if given_flags(args):
+                raise UsageError(f"--resume continues with the run's saved config; drop {given_flags(args)}")
+            run = Run.resume(args.resume)
+            print(f"resuming {args.resume} at episode {run.start_episode}")
+        else:
+            cfg = config_from_args(args)
+            name = args.name or f"{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
+            run = Run.create(args.out / name, cfg, overwrite=args.overwrite)
+            print(f"run folder: {args.out / name}")
+        summary = run.train(progress=not args.no_progress)
+    except UsageError as err:
+        fail(str(err))
+    except Interrupted:
+        return 130 if run.stop_signal == "SIGINT" else 143
+    final = summary["final_eval"]
+    for layout, s in final.items():
+        print(
+            f"final evaluation on {layout}: success {s['success_rate']:.2f}, collisions {s['collisions']:.1f}, "
+            f"SPL {s['spl']:.2f}, return {s['return']:.1f}"
+        )
+    print(f"{summary['env_steps_per_s']:.0f} env steps/s; results in {run.dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
