@@ -15,7 +15,9 @@ from vcep_mj.buffer import (
 )
 
 
-@pytest.mark.parametrize("episode, capacity", [(1, 2000), (100, 4028), (500, 5144), (1000, 5715), (1500, 6079), (2000, 6350)])
+@pytest.mark.parametrize(
+    "episode, capacity", [(1, 2000), (100, 4028), (500, 5144), (1000, 5715), (1500, 6079), (2000, 6350)]
+)
 def test_vcep_capacity_follows_learning_curve(episode, capacity):
     assert LearningCurveCapacity(c0=2000, gamma=0.9).capacity_at(episode) == capacity
 
@@ -67,7 +69,9 @@ def test_bad_schedule_and_capacity_values_are_rejected(build, match):
 
 def _fill(buf: ReplayBuffer, start: int, count: int) -> None:
     for i in range(start, start + count):
-        buf.add(np.full(buf.obs_dim, i, np.float32), np.zeros(buf.action_dim), float(i), np.full(buf.obs_dim, i + 1), False)
+        buf.add(
+            np.full(buf.obs_dim, i, np.float32), np.zeros(buf.action_dim), float(i), np.full(buf.obs_dim, i + 1), False
+        )
 
 
 def _live_ids(buf: ReplayBuffer) -> list[int]:

@@ -144,7 +144,7 @@ class PointTo0(gym.Env):
 
     def step(self, action):
         self.x = float(np.clip(self.x + 0.2 * float(action[0]), -2, 2))
-        return np.array([self.x], np.float32), -self.x**2, False, False, {}
+        return np.array([self.x], np.float32), -(self.x**2), False, False, {}
 
 
 def test_ddpg_solves_a_small_1d_control_task():

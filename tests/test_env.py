@@ -200,7 +200,9 @@ def test_default_layout_blocks_the_straight_line():
     lay = env.default_layout
     assert len(lay.boxes) >= 3
     ts = np.linspace(0, 1, 200)
-    line = [(lay.start[0] + t * (lay.goal[0] - lay.start[0]), lay.start[1] + t * (lay.goal[1] - lay.start[1])) for t in ts]
+    line = [
+        (lay.start[0] + t * (lay.goal[0] - lay.start[0]), lay.start[1] + t * (lay.goal[1] - lay.start[1])) for t in ts
+    ]
     assert any(b.contains(x, y) for b in lay.boxes for x, y in line)
 
 

@@ -375,8 +375,9 @@ def safe_torch_load(path: str | Path) -> dict:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
+        first_line = (str(err).strip().splitlines() or [""])[0]
         raise ValueError(
-            f"checkpoint {str(path)!r} is corrupt or not a vcep-mj file: {type(err).__name__}: {err}"
+            f"checkpoint {str(path)!r} is corrupt or not a vcep-mj file: {type(err).__name__}: {first_line}"
         ) from None
     if not isinstance(state, dict):
         raise ValueError(f"checkpoint {str(path)!r} holds a {type(state).__name__}, not a vcep-mj state dict")

@@ -78,5 +78,6 @@ def given_flags(args: argparse.Namespace) -> list[str]:
 
 
 def fail(message: str) -> typing.NoReturn:
-    print(f"error: {message}", file=sys.stderr)
+    one_line = " ".join(part.strip() for part in message.splitlines() if part.strip())
+    print(f"error: {one_line}", file=sys.stderr)
     raise SystemExit(2)

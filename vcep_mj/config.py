@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from vcep_mj.buffer import VARIANTS
+from vcep_mj.layouts import NAMED_LAYOUTS
 
 
 @dataclass
@@ -98,6 +99,12 @@ class Config:
         """Raise ValueError naming the first bad value and what is allowed."""
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        allowed = ["default", "random", *NAMED_LAYOUTS]
+        for layout in (self.layout, *self.eval_layouts):
+            if layout not in allowed:
+                raise ValueError(f"unknown layout {layout!r}; allowed: {allowed}")
+        if not self.eval_layouts:
+            raise ValueError("eval_layouts must name at least one layout")
         if self.noise not in ("gaussian", "ou"):
             raise ValueError(f"noise must be 'gaussian' or 'ou', got {self.noise!r}")
         if self.collision not in ("respawn", "terminate"):

@@ -1,0 +1,227 @@
+"""scripts/train.py end to end, as a user runs it: files, recordings, signals, resume, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import imageio.v2 as imageio
+import pytest
+from mcap.reader import make_reader
+
+ROOT = Path(__file__).resolve().parent.parent
+TRAIN = [sys.executable, str(ROOT / "scripts" / "train.py")]
+TINY = [
+    "--max-episode-steps", "30", "--learning-starts", "40", "--batch-size", "16",
+    "--hidden-sizes", "16", "16", "--eval-episodes", "1", "--no-progress",
+]  # fmt: skip
+
+
+def _run(args, **kw):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run(TRAIN + args, capture_output=True, text=True, env=env, timeout=300, **kw)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_run_writes_every_output(tmp_path):
+    r = _run(
+        [
+            "--out",
+            str(tmp_path),
+            "--name",
+            "tiny",
+            "--episodes",
+            "4",
+            "--eval-every",
+            "2",
+            "--checkpoint-every",
+            "2",
+            *TINY,
+        ]
+    )
+    assert r.returncode == 0, r.stderr
+    run = tmp_path / "tiny"
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["episodes"] == 4 and cfg["hidden_sizes"] == [16, 16]
+    rows = _rows(run / "metrics.csv")
+    assert [int(x["episode"]) for x in rows] == [1, 2, 3, 4]
+    assert {
+        "steps",
+        "episode_return",
+        "success",
+        "collisions",
+        "capacity",
+        "buffer_size",
+        "critic_loss",
+        "actor_loss",
+        "wall_s",
+    } <= set(rows[0])
+    assert int(rows[-1]["capacity"]) == round(2000 * 4**0.15200309344504997)
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    assert (run / "checkpoints" / "last.pt").is_file() and (run / "checkpoints" / "episode_000002.pt").is_file()
+
+    evals = _rows(run / "eval.csv")
+    assert [int(e["episode"]) for e in evals] == [2, 4]
+    steps = int(float(evals[0]["steps"]))
+    reader = imageio.get_reader(run / "videos" / "episode_000002_default.mp4")
+    assert reader.get_meta_data()["fps"] == pytest.approx(10.0)
+    assert reader.count_frames() == steps + 1  # the reset frame and one per step
+    frame = reader.get_data(0)
+    assert frame.shape == (240, 320, 3) and frame.std() > 10
+    reader.close()
+
+    with open(run / "videos" / "episode_000002_default.mcap", "rb") as f:
+        counts, schemas = {}, {}
+        for schema, channel, message in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            schemas[channel.topic] = schema.name
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            json.loads(message.data)
+    assert schemas == {
+        "/tf": "foxglove.FrameTransform",
+        "/robot/pose": "foxglove.PoseInFrame",
+        "/robot/scan": "foxglove.LaserScan",
+        "/scene": "foxglove.SceneUpdate",
+        "/agent": "vcep_mj.AgentStep",
+    }
+    assert counts["/scene"] == 1
+    assert counts["/tf"] == counts["/robot/scan"] == counts["/agent"] == steps + 1
+
+
+def _wait_for(predicate, timeout=120.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def _popen(args):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.Popen(TRAIN + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _episodes_logged(run: Path) -> int:
+    p = run / "metrics.csv"
+    return max(0, len(p.read_text().splitlines()) - 1) if p.exists() else 0
+
+
+def test_sigint_saves_checkpoint_and_resume_completes(tmp_path):
+    run = tmp_path / "sig"
+    args = [
+        "--out",
+        str(tmp_path),
+        "--name",
+        "sig",
+        "--episodes",
+        "40",
+        "--eval-every",
+        "0",
+        "--checkpoint-every",
+        "100",
+        *TINY,
+    ]
+    proc = _popen(args)
+    _wait_for(lambda: _episodes_logged(run) >= 3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "--resume" in out + err
+    done = _episodes_logged(run)
+    assert 3 <= done < 40
+    assert (run / "checkpoints" / "last.pt").is_file()
+
+    r = _run(["--resume", str(run), "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    assert [int(x["episode"]) for x in _rows(run / "metrics.csv")] == list(range(1, 41))
+
+
+def test_kill_9_then_resume_completes_with_no_corrupt_file(tmp_path):
+    run = tmp_path / "k9"
+    args = [
+        "--out",
+        str(tmp_path),
+        "--name",
+        "k9",
+        "--episodes",
+        "40",
+        "--eval-every",
+        "5",
+        "--checkpoint-every",
+        "3",
+        *TINY,
+    ]
+    proc = _popen(args)
+    _wait_for(lambda: (run / "checkpoints" / "episode_000006.pt").exists())
+    proc.kill()
+    proc.wait(timeout=30)
+    r = _run(["--resume", str(run), "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    assert [int(x["episode"]) for x in _rows(run / "metrics.csv")] == list(range(1, 41))
+    assert [int(e["episode"]) for e in _rows(run / "eval.csv")] == list(range(5, 41, 5))
+    assert not list(run.rglob("*.partial*")) and not list(run.rglob("*.tmp-*"))
+    for mp4 in (run / "videos").glob("*.mp4"):
+        assert imageio.get_reader(mp4).count_frames() > 0
+
+
+def test_resume_equals_uninterrupted_run(tmp_path):
+    common = ["--episodes", "6", "--eval-every", "0", "--checkpoint-every", "3", "--no-video", *TINY]
+    assert _run(["--out", str(tmp_path), "--name", "full", *common]).returncode == 0
+    assert _run(["--out", str(tmp_path), "--name", "part", *common]).returncode == 0
+    part = tmp_path / "part"
+    # Pretend the run died after episode 3: keep that checkpoint as the last one, then resume.
+    os.replace(part / "checkpoints" / "episode_000003.pt", part / "checkpoints" / "last.pt")
+    r = _run(["--resume", str(part), "--no-progress"])
+    assert r.returncode == 0, r.stderr
+    keys = ("episode", "steps", "episode_return", "capacity", "buffer_size", "critic_loss")
+    full_rows = [{k: x[k] for k in keys} for x in _rows(tmp_path / "full" / "metrics.csv")]
+    part_rows = [{k: x[k] for k in keys} for x in _rows(part / "metrics.csv")]
+    assert part_rows == full_rows
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--variant", "fancy"], "variant"),
+        (["--gamma", "1.5"], "gamma"),
+        (["--buffer-c0", "-3"], "buffer_c0"),
+        (["--layout", "atlantis"], "unknown layout 'atlantis'"),
+        (["--resume", "/nonexistent/run"], "not a run folder"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    r = _run(args if args[0] == "--resume" else ["--out", str(tmp_path), "--episodes", "1", *args])
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_existing_folder_is_not_overwritten_and_corrupt_checkpoint_is_reported(tmp_path):
+    common = ["--out", str(tmp_path), "--name", "x", "--episodes", "1", "--no-video", *TINY]
+    assert _run(common).returncode == 0
+    before = (tmp_path / "x" / "metrics.csv").read_text()
+    r = _run(common)
+    assert r.returncode == 2 and "exists" in r.stderr and "--overwrite" in r.stderr
+    assert (tmp_path / "x" / "metrics.csv").read_text() == before
+    (tmp_path / "x" / "checkpoints" / "last.pt").write_bytes(b"garbage")
+    r = _run(["--resume", str(tmp_path / "x")])
+    assert r.returncode == 2 and "corrupt" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_unwritable_output_folder_is_reported(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    r = _run(["--out", str(blocker), "--episodes", "1"])
+    assert r.returncode == 2 and "cannot write" in r.stderr
