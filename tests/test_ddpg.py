@@ -132,7 +132,7 @@ def test_bad_config_is_rejected(kwargs, match):
 
 
 class PointTo0(gym.Env):
-    """1-D: x' = x + 0.2 a, reward -x^2; the optimal policy drives x to 0."""
+    """1-D: x' = x + 0.2 a, reward -|x|; the optimal policy drives x to 0."""
 
     observation_space = spaces.Box(-2, 2, (1,), np.float32)
     action_space = spaces.Box(-1, 1, (1,), np.float32)
@@ -151,7 +151,7 @@ def test_ddpg_solves_a_small_1d_control_task():
     cfg = Config(seed=0, learning_starts=200, batch_size=32, hidden_sizes=(32, 32), noise_std=0.3, gamma=0.9)
     agent = DDPG(1, 1, cfg)
     env = gym.wrappers.TimeLimit(PointTo0(), 30)
-    for ep in range(1, 81):
+    for ep in range(1, 61):
         agent.begin_episode(ep)
         obs, _ = env.reset(seed=ep)
         done = False

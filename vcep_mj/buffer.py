@@ -8,7 +8,8 @@ each, one float32 row per transition: obs | action | reward | next_obs | termina
   never lowers `lo`, so a dropped transition never comes back;
 - chunks that fall wholly below `lo` are recycled for new transitions, so memory is bounded by the
   largest capacity reached (plus two chunks), never by a guessed maximum;
-- sampling draws logical indices uniformly from `[lo, hi)` with a seeded `numpy.random.Generator`.
+- sampling draws logical indices uniformly from `[lo, hi)` with a seeded `numpy.random.Generator`
+  (returned in increasing index order: the loss of a minibatch does not depend on its order).
 """
 
 from __future__ import annotations
@@ -171,10 +172,16 @@ class ReplayBuffer:
         action_dim: int,
         capacity: int,
         seed: int | np.random.Generator | None = None,
-        chunk_rows: int = 4096,
+        chunk_rows: int | None = None,
     ) -> None:
         if obs_dim < 1 or action_dim < 1:
             raise ValueError(f"obs_dim and action_dim must be >= 1, got {obs_dim}, {action_dim}")
+        if int(capacity) != capacity or capacity < 1:
+            raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
+        if chunk_rows is None:
+            # About an eighth of the initial capacity (at least 1024 rows): few chunks to gather from,
+            # and at most two chunks of memory beyond the live window.
+            chunk_rows = max(1024, 1 << max(0, int(capacity) // 8 - 1).bit_length())
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
         self.obs_dim, self.action_dim, self.chunk_rows = int(obs_dim), int(action_dim), int(chunk_rows)
@@ -279,24 +286,21 @@ class ReplayBuffer:
         # Same law as rng.integers(lo, hi) (floor of a uniform float, exact for counts below 2**53),
         # at a fifth of its per-call cost.
         index = self._lo + (self.rng.random(batch_size) * len(self)).astype(np.int64)
+        # Sorted, so that each chunk's rows are gathered in one call; a minibatch's order is immaterial.
+        index.sort()
         return self._batch(self._gather(index))
 
     def _gather(self, index: np.ndarray) -> np.ndarray:
+        """Rows of sorted logical indices: each chunk's draws are one contiguous run of `index`."""
         numbers, offsets = np.divmod(index, self.chunk_rows)
-        first, last = int(numbers.min()), int(numbers.max())
+        first, last = int(numbers[0]), int(numbers[-1])
         if first == last:
             return self._chunks[first][offsets]
         out = np.empty((len(index), self.row_width), dtype=np.float32)
-        if last - first < 8:  # few chunks span the draw: one mask per chunk is cheapest
-            for number in range(first, last + 1):
-                sel = numbers == number
-                out[sel] = self._chunks[number][offsets[sel]]
-            return out
-        # Many chunks: group the draws with one sort, then one fancy index per chunk touched.
-        order = np.argsort(numbers, kind="stable")
-        starts = np.flatnonzero(np.diff(numbers[order])) + 1
-        for group in np.split(order, starts):
-            out[group] = self._chunks[int(numbers[group[0]])][offsets[group]]
+        bounds = np.searchsorted(numbers, np.arange(first + 1, last + 1)).tolist()
+        for number, start, end in zip(range(first, last + 1), [0, *bounds], [*bounds, len(index)], strict=True):
+            if end > start:
+                np.take(self._chunks[number], offsets[start:end], axis=0, out=out[start:end])
         return out
 
     def _batch(self, rows: np.ndarray) -> Batch:

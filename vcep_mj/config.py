@@ -29,6 +29,10 @@ class Config:
     """respawn (the paper: penalty, back to start, episode goes on) or terminate."""
     max_episode_steps: int = 300
     """Time limit per episode in env steps (0.1 s each)."""
+    start_noise_m: float = 0.1
+    """Uniform jitter (m) of the start position per axis at each reset (0: the paper's fixed start)."""
+    start_noise_yaw_deg: float = 10.0
+    """Uniform jitter (degrees) of the start heading at each reset."""
     # ---- networks and optimisation
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden layer widths of actor and critic (the paper: two layers)."""
@@ -127,7 +131,7 @@ class Config:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("noise_std", "noise_min_std", "ou_theta"):
+        for name in ("noise_std", "noise_min_std", "ou_theta", "start_noise_m", "start_noise_yaw_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")

@@ -79,7 +79,10 @@ class PathPlanningEnv(gym.Env):
     back to the start is not counted as lost progress). Each term is in `info["reward_terms"]`.
 
     ## Starting State
-    The robot rests at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
+    The robot stands at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
+    With `start_noise_m` / `start_noise_yaw_deg` > 0 the pose is moved by a uniform draw from
+    `self.np_random` at each reset (at most that far in x, y and yaw); a respawn returns to the
+    episode's pose.
 
     ## Episode End
     - Terminated with `info["is_success"] = True` when the robot centre is within `goal_radius` of
@@ -104,6 +107,8 @@ class PathPlanningEnv(gym.Env):
     | `ray_angle_deg` | 45          | angle of the side rays from the heading, in (0, 90]            |
     | `goal_radius`   | 0.25        | success radius (m), > 0                                        |
     | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
+    | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
+    | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
     | `reward`        | defaults    | `RewardWeights`                                                |
     | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
     | `render_mode`   | None        | `"rgb_array"`                                                  |
@@ -130,6 +135,8 @@ class PathPlanningEnv(gym.Env):
         ray_angle_deg: float = 45.0,
         goal_radius: float = 0.25,
         frame_skip: int = 10,
+        start_noise_m: float = 0.0,
+        start_noise_yaw_deg: float = 0.0,
         reward: RewardWeights | None = None,
         model_path: str | Path | None = None,
         render_mode: str | None = None,
@@ -149,6 +156,9 @@ class PathPlanningEnv(gym.Env):
             raise ValueError(f"d_min must be a finite number >= 0, got {d_min!r}")
         if d_min >= d_max:
             raise ValueError(f"d_min must be smaller than d_max, got d_min={d_min} >= d_max={d_max}")
+        for name, value in (("start_noise_m", start_noise_m), ("start_noise_yaw_deg", start_noise_yaw_deg)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (0 < ray_angle_deg <= 90):
             raise ValueError(f"ray_angle_deg must be in (0, 90], got {ray_angle_deg!r}")
         if collision not in ("respawn", "terminate"):
@@ -168,6 +178,8 @@ class PathPlanningEnv(gym.Env):
         self.ray_angle_deg = float(ray_angle_deg)
         self.goal_radius = float(goal_radius)
         self.frame_skip = int(frame_skip)
+        self.start_noise_m = float(start_noise_m)
+        self.start_noise_yaw = math.radians(start_noise_yaw_deg)
         self.weights = reward or RewardWeights()
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), camera
@@ -305,6 +317,8 @@ class PathPlanningEnv(gym.Env):
                 layout.boxes, self._start_override or layout.start, self._goal_override or layout.goal, layout.name
             )
             check_layout(layout, self.arena_half_m)
+        if self.start_noise_m or self.start_noise_yaw:
+            layout = self._jitter_start(layout)
         self._set_layout(layout)
 
         assert self.model is not None and self.data is not None
@@ -314,6 +328,21 @@ class PathPlanningEnv(gym.Env):
         self._prev_distance = self._goal_distance()
         obs, ranges = self._observe()
         return obs, self._info(ranges, collided=False)
+
+    def _jitter_start(self, layout: Layout) -> Layout:
+        """The start pose moved uniformly by up to start_noise_m in x and y and start_noise_yaw in
+        yaw, redrawn until the robot clears every box (the respawn pose of this episode)."""
+        x, y, yaw = layout.start
+        for _ in range(100):
+            dx, dy = self.np_random.uniform(-self.start_noise_m, self.start_noise_m, size=2)
+            dyaw = self.np_random.uniform(-self.start_noise_yaw, self.start_noise_yaw)
+            moved = Layout(layout.boxes, (x + dx, y + dy, yaw + dyaw), layout.goal, layout.name)
+            try:
+                check_layout(moved, self.arena_half_m)
+                return moved
+            except ValueError:
+                continue
+        return layout
 
     def step(self, action):
         command = self._validate_action(action)

@@ -28,6 +28,8 @@ def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
         layout=layout or cfg.layout,
         collision=cfg.collision,
         max_episode_steps=cfg.max_episode_steps,
+        start_noise_m=cfg.start_noise_m,
+        start_noise_yaw_deg=cfg.start_noise_yaw_deg,
         **kwargs,
     )
 
