@@ -10,7 +10,8 @@ from gymnasium import spaces
 
 from vcep_mj.buffer import Batch
 from vcep_mj.config import Config
-from vcep_mj.ddpg import DDPG, soft_update
+from vcep_mj.ddpg import DDPG
+from vcep_mj.nets import StackedMLP
 from vcep_mj.training import make_env, train_episode
 
 TINY = dict(episodes=6, max_episode_steps=25, learning_starts=40, batch_size=16, hidden_sizes=(16, 16), buffer_c0=60)
@@ -35,22 +36,26 @@ def test_critic_loss_falls_on_a_fixed_batch():
 
 
 def test_soft_update_matches_formula():
-    a, b = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
-    before = [p.clone() for p in a.parameters()]
-    soft_update(a, b, 0.1)
-    for t, old, o in zip(a.parameters(), before, b.parameters(), strict=True):
+    a = StackedMLP([3, 4, 2], [torch.Generator().manual_seed(0)])
+    b = StackedMLP([3, 4, 2], [torch.Generator().manual_seed(1)])
+    before = [p.clone() for p in a.params]
+    a.soft_update_from(b, 0.1)
+    for t, old, o in zip(a.params, before, b.params, strict=True):
         torch.testing.assert_close(t, 0.1 * o + 0.9 * old)
 
 
-def test_target_uses_termination_not_truncation():
+def test_critic_target_uses_termination_not_truncation():
     agent = DDPG(6, 1, Config(seed=0, gamma=0.5))
     batch = _batch()
     with torch.no_grad():
-        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
+        nxt = batch.next_obs.unsqueeze(0)
+        next_q = agent.critic_target(torch.cat([nxt, agent.actor_target(nxt)], dim=2))[0]
         expected = batch.rewards + 0.5 * (1 - batch.terminated) * next_q
-        q = agent.critic(batch.obs, batch.actions)
+        q = agent.critic(torch.cat([batch.obs, batch.actions], dim=1).unsqueeze(0))[0]
     loss = agent.update(batch)["critic_loss"]
     assert loss == pytest.approx(float(((q - expected) ** 2).mean()), rel=1e-5)
+    # The terminated rows really do drop the bootstrap: with gamma = 0.5 the two targets differ.
+    assert batch.terminated.sum() > 0 and (next_q.abs() > 0).all()
 
 
 def test_variant_sets_capacity_schedule():
@@ -93,7 +98,7 @@ def test_same_seed_same_run_and_resume_equals_uninterrupted(tmp_path):
     resumed, _ = DDPG.load(tmp_path / "half.pt")
     resumed, second = _train(cfg, 6, agent=resumed, start=4)
     assert first + second == full_returns
-    for p, q in zip(full.actor.parameters(), resumed.actor.parameters(), strict=True):
+    for p, q in zip(full.actor.params, resumed.actor.params, strict=True):
         assert torch.equal(p, q)
 
 

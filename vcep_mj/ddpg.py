@@ -1,7 +1,8 @@
 """DDPG (Lillicrap et al. 2016) with a run-time replay capacity: the nature, other and vcep variants.
 
 The three variants share everything but the capacity schedule (`vcep_mj.buffer.make_schedule`).
-Read top to bottom: networks, noise, the agent (act, observe, update), checkpoints.
+Read top to bottom: the update (for K stacked agents; the agent here is K = 1), then the agent
+(act, observe, update) and its checkpoints. The networks and Adam are in `vcep_mj.nets`.
 """
 
 from __future__ import annotations
@@ -11,61 +12,54 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-from torch import nn
 
 from vcep_mj.buffer import Batch, ReplayBuffer, atomic_torch_save, make_schedule, safe_torch_load
 from vcep_mj.config import Config
+from vcep_mj.nets import Adam, StackedMLP
 
 CHECKPOINT_FORMAT = "vcep-mj-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
-def mlp(sizes: list[int], out_activation: nn.Module | None = None) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
-        if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    if out_activation is not None:
-        layers.append(out_activation)
-    return nn.Sequential(*layers)
+def ddpg_update(
+    actor: StackedMLP,
+    critic: StackedMLP,
+    actor_target: StackedMLP,
+    critic_target: StackedMLP,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    batch: Batch,
+    gamma: float,
+    tau: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns per-agent critic and
+    actor losses, shape (K,).
 
+    critic: minimise mean (Q(s, a) - y)^2,  y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))
+    actor:  maximise mean Q(s, mu(s)) with the critic just updated
+    targets: theta' <- tau * theta + (1 - tau) * theta'
+    """
+    n = batch.obs.shape[1]
+    with torch.no_grad():
+        next_q = critic_target(torch.cat([batch.next_obs, actor_target(batch.next_obs)], dim=2))
+        # Bootstrap unless the episode really ended: a time-limit truncation is not an end.
+        y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
+        q, acts = critic.forward(torch.cat([batch.obs, batch.actions], dim=2))
+        td = q - y
+        critic_grads, _ = critic.backward(acts, (2.0 / n) * td)
+        critic_opt.step(critic.params, critic_grads)
 
-class Actor(nn.Module):
-    """mu(s): observation -> action in [-1, 1] (tanh output)."""
+        action, actor_acts = actor.forward(batch.obs)
+        q_pi, critic_acts = critic.forward(torch.cat([batch.obs, action], dim=2))
+        # d(-mean Q)/dQ = -1/n, carried back through the critic to its action input, then the actor.
+        _, grad_in = critic.backward(critic_acts, torch.full_like(q_pi, -1.0 / n), input_grad=True)
+        assert grad_in is not None
+        actor_grads, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
+        actor_opt.step(actor.params, actor_grads)
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...]) -> None:
-        super().__init__()
-        self.net = mlp([obs_dim, *hidden, action_dim], nn.Tanh())
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
-
-
-class Critic(nn.Module):
-    """Q(s, a): observation and action -> scalar value."""
-
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...]) -> None:
-        super().__init__()
-        self.net = mlp([obs_dim + action_dim, *hidden, 1])
-
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, action], dim=-1))
-
-
-@torch.no_grad()
-def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """target <- tau * online + (1 - tau) * target, in place."""
-    t = list(target.parameters())
-    torch._foreach_lerp_(t, list(online.parameters()), tau)
-
-
-def _adam(params, lr: float) -> torch.optim.Adam:
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)  # about 20% faster on small nets
-    except (RuntimeError, TypeError):
-        return torch.optim.Adam(params, lr=lr)
+        critic_target.soft_update_from(critic, tau)
+        actor_target.soft_update_from(actor, tau)
+    return (td * td).mean(dim=(1, 2)), -q_pi.mean(dim=(1, 2))
 
 
 class DDPG:
@@ -78,18 +72,14 @@ class DDPG:
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config) -> None:
         cfg.validate()
         self.cfg, self.obs_dim, self.action_dim = cfg, int(obs_dim), int(action_dim)
-        torch.manual_seed(cfg.seed)
-        hidden = tuple(cfg.hidden_sizes)
-        self.actor = Actor(obs_dim, action_dim, hidden)
-        self.critic = Critic(obs_dim, action_dim, hidden)
-        self.actor_target = Actor(obs_dim, action_dim, hidden)
-        self.critic_target = Critic(obs_dim, action_dim, hidden)
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):
-            p.requires_grad_(False)
-        self.actor_opt = _adam(self.actor.parameters(), cfg.actor_lr)
-        self.critic_opt = _adam(self.critic.parameters(), cfg.critic_lr)
+        init = torch.Generator().manual_seed(cfg.seed)  # network initialisation only
+        hidden = list(cfg.hidden_sizes)
+        self.actor = StackedMLP([obs_dim, *hidden, action_dim], [init], tanh_output=True)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], [init])
+        self.actor_target = self.actor.copy()
+        self.critic_target = self.critic.copy()
+        self.actor_opt = Adam(self.actor.params, cfg.actor_lr)
+        self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
 
         self.schedule = make_schedule(
             cfg.variant,
@@ -128,7 +118,7 @@ class DDPG:
         action is uniform random). Deterministic evaluation uses `explore=False`."""
         if explore and self.env_steps < self.cfg.learning_starts:
             return self.rng.uniform(-1.0, 1.0, size=self.action_dim).astype(np.float32)
-        action = self.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+        action = self.actor(torch.as_tensor(obs, dtype=torch.float32).view(1, 1, -1)).view(-1).numpy()
         if explore:
             if self.cfg.noise == "gaussian":
                 noise = self.noise_scale * self.rng.standard_normal(self.action_dim)
@@ -157,25 +147,21 @@ class DDPG:
 
     # ------------------------------------------------------------------------------ learning
     def update(self, batch: Batch) -> dict[str, float]:
-        """One DDPG step on `batch`: critic to the bootstrapped target, actor up the critic, soft targets."""
-        with torch.no_grad():
-            next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
-            # Bootstrap unless the episode really ended (a truncation is not an end).
-            target = batch.rewards + self.cfg.gamma * (1.0 - batch.terminated) * next_q
-        critic_loss = F.mse_loss(self.critic(batch.obs, batch.actions), target)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
-
-        actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()  # also fills the critic's grads; they are cleared before its next step
-        self.actor_opt.step()
-
-        soft_update(self.critic_target, self.critic, self.cfg.tau)
-        soft_update(self.actor_target, self.actor, self.cfg.tau)
+        """One DDPG step on a `(B, ...)` batch (see `ddpg_update`)."""
+        stacked = Batch(*(t.unsqueeze(0) for t in batch))
+        critic_loss, actor_loss = ddpg_update(
+            self.actor,
+            self.critic,
+            self.actor_target,
+            self.critic_target,
+            self.actor_opt,
+            self.critic_opt,
+            stacked,
+            self.cfg.gamma,
+            self.cfg.tau,
+        )
         self.updates += 1
-        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
+        return {"critic_loss": float(critic_loss[0]), "actor_loss": float(actor_loss[0])}
 
     # ---------------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
@@ -186,15 +172,14 @@ class DDPG:
             "config": self.cfg.to_dict(),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
+            "actor": [p.clone() for p in self.actor.params],
+            "critic": [p.clone() for p in self.critic.params],
+            "actor_target": [p.clone() for p in self.actor_target.params],
+            "critic_target": [p.clone() for p in self.critic_target.params],
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
             "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
             "ou_state": torch.from_numpy(self.ou_state.copy()),
             "noise_scale": self.noise_scale,
             "batch_size": self.batch_size,
@@ -204,17 +189,16 @@ class DDPG:
     def load_state_dict(self, state: dict) -> None:
         check_checkpoint(state, self.obs_dim, self.action_dim)
         try:
-            self.actor.load_state_dict(state["actor"])
-            self.critic.load_state_dict(state["critic"])
-            self.actor_target.load_state_dict(state["actor_target"])
-            self.critic_target.load_state_dict(state["critic_target"])
+            self.actor.load_params(state["actor"])
+            self.critic.load_params(state["critic"])
+            self.actor_target.load_params(state["actor_target"])
+            self.critic_target.load_params(state["critic_target"])
             self.actor_opt.load_state_dict(state["actor_opt"])
             self.critic_opt.load_state_dict(state["critic_opt"])
-        except (RuntimeError, KeyError, ValueError) as err:
+        except (RuntimeError, KeyError, ValueError, TypeError) as err:
             raise ValueError(f"checkpoint networks do not fit this config ({self.cfg.hidden_sizes}): {err}") from None
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
         self.ou_state = state["ou_state"].numpy().copy()
         self.noise_scale = float(state["noise_scale"])
         self.batch_size = int(state["batch_size"])

@@ -1,0 +1,64 @@
+"""The hand-written backward pass and Adam against PyTorch's autograd and torch.optim.Adam."""
+
+from __future__ import annotations
+
+import torch
+
+from vcep_mj.nets import Adam, StackedMLP
+
+
+def _autograd_grads(net: StackedMLP, x: torch.Tensor, grad_out: torch.Tensor):
+    params = [p.clone().requires_grad_() for p in net.params]
+    xr = x.clone().requires_grad_()
+    h = xr
+    for j in range(net.n_layers):
+        h = torch.baddbmm(params[2 * j + 1], h, params[2 * j].transpose(1, 2))
+        if j < net.n_layers - 1:
+            h = torch.relu(h)
+    if net.tanh_output:
+        h = torch.tanh(h)
+    (h * grad_out).sum().backward()
+    return [p.grad for p in params], xr.grad
+
+
+def test_backward_matches_autograd():
+    for tanh in (False, True):
+        gens = [torch.Generator().manual_seed(s) for s in range(3)]
+        net = StackedMLP([5, 16, 8, 2], gens, tanh_output=tanh)
+        net.params[-1] = net.params[-1] + 0.5  # push outputs away from zero so tanh' matters
+        x = torch.randn(3, 10, 5, generator=torch.Generator().manual_seed(9))
+        grad_out = torch.randn(3, 10, 2, generator=torch.Generator().manual_seed(10))
+        _, acts = net.forward(x)
+        grads, grad_in = net.backward(acts, grad_out, input_grad=True)
+        ref, ref_in = _autograd_grads(net, x, grad_out)
+        for g, r in zip(grads, ref, strict=True):
+            torch.testing.assert_close(g, r, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(grad_in, ref_in, rtol=1e-5, atol=1e-6)
+
+
+def test_adam_matches_torch_optim():
+    gen = torch.Generator().manual_seed(0)
+    ours = [torch.randn(4, 3, generator=gen), torch.randn(3, generator=gen)]
+    ref = [p.clone().requires_grad_() for p in ours]
+    opt, ref_opt = Adam(ours, lr=1e-2), torch.optim.Adam(ref, lr=1e-2)
+    for _ in range(20):
+        grads = [torch.randn_like(p) for p in ours]
+        opt.step(ours, grads)
+        for p, g in zip(ref, grads, strict=True):
+            p.grad = g.clone()
+        ref_opt.step()
+    for a, b in zip(ours, ref, strict=True):
+        torch.testing.assert_close(a, b.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_agent_in_a_stack_equals_agent_alone():
+    sizes = [6, 32, 32, 1]
+    alone = StackedMLP(sizes, [torch.Generator().manual_seed(7)])
+    stack = StackedMLP(sizes, [torch.Generator().manual_seed(s) for s in (3, 7, 11)])
+    for a, s in zip(alone.params, stack.params, strict=True):
+        assert torch.equal(a[0], s[1])
+    x = torch.randn(1, 64, 6, generator=torch.Generator().manual_seed(0))
+    xs = torch.cat([torch.randn(1, 64, 6), x, torch.randn(1, 64, 6)])
+    # Same weights, same maths; MKL may block a batched matmul differently for K = 1 and K = 3, so
+    # outputs agree to float rounding, not always bit for bit.
+    torch.testing.assert_close(alone(x)[0], stack(xs)[1], rtol=1e-6, atol=1e-6)
