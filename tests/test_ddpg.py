@@ -31,7 +31,10 @@ def _batch(n=32, obs_dim=6, seed=0) -> Batch:
 def test_critic_loss_falls_on_a_fixed_batch():
     agent = DDPG(6, 1, Config(seed=0))
     batch = _batch()
-    losses = [agent.update(batch)["critic_loss"] for _ in range(200)]
+    losses = []
+    for _ in range(200):
+        agent.update(batch)
+        losses.append(agent.last_losses["critic_loss"])
     assert losses[-1] < 0.2 * losses[0]
 
 
@@ -40,7 +43,7 @@ def test_soft_update_matches_formula():
     b = StackedMLP([3, 4, 2], [torch.Generator().manual_seed(1)])
     before = [p.clone() for p in a.params]
     a.soft_update_from(b, 0.1)
-    for t, old, o in zip(a.params, before, b.params, strict=True):
+    for t, old, o in zip(a.params, before, b.params, strict=True):  # every layer, through the flat views
         torch.testing.assert_close(t, 0.1 * o + 0.9 * old)
 
 
@@ -52,7 +55,8 @@ def test_critic_target_uses_termination_not_truncation():
         next_q = agent.critic_target(torch.cat([nxt, agent.actor_target(nxt)], dim=2))[0]
         expected = batch.rewards + 0.5 * (1 - batch.terminated) * next_q
         q = agent.critic(torch.cat([batch.obs, batch.actions], dim=1).unsqueeze(0))[0]
-    loss = agent.update(batch)["critic_loss"]
+    agent.update(batch)
+    loss = agent.last_losses["critic_loss"]
     assert loss == pytest.approx(float(((q - expected) ** 2).mean()), rel=1e-5)
     # The terminated rows really do drop the bootstrap: with gamma = 0.5 the two targets differ.
     assert batch.terminated.sum() > 0 and (next_q.abs() > 0).all()

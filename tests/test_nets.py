@@ -25,11 +25,12 @@ def test_backward_matches_autograd():
     for tanh in (False, True):
         gens = [torch.Generator().manual_seed(s) for s in range(3)]
         net = StackedMLP([5, 16, 8, 2], gens, tanh_output=tanh)
-        net.params[-1] = net.params[-1] + 0.5  # push outputs away from zero so tanh' matters
+        net.params[-1].add_(0.5)  # push outputs away from zero so tanh' matters
         x = torch.randn(3, 10, 5, generator=torch.Generator().manual_seed(9))
         grad_out = torch.randn(3, 10, 2, generator=torch.Generator().manual_seed(10))
         _, acts = net.forward(x)
-        grads, grad_in = net.backward(acts, grad_out, input_grad=True)
+        flat_grad, grad_in = net.backward(acts, grad_out, input_grad=True)
+        grads = net.grad_views(flat_grad)
         ref, ref_in = _autograd_grads(net, x, grad_out)
         for g, r in zip(grads, ref, strict=True):
             torch.testing.assert_close(g, r, rtol=1e-5, atol=1e-6)
@@ -37,18 +38,15 @@ def test_backward_matches_autograd():
 
 
 def test_adam_matches_torch_optim():
-    gen = torch.Generator().manual_seed(0)
-    ours = [torch.randn(4, 3, generator=gen), torch.randn(3, generator=gen)]
-    ref = [p.clone().requires_grad_() for p in ours]
-    opt, ref_opt = Adam(ours, lr=1e-2), torch.optim.Adam(ref, lr=1e-2)
+    ours = torch.randn(15, generator=torch.Generator().manual_seed(0))
+    ref = ours.clone().requires_grad_()
+    opt, ref_opt = Adam(ours, lr=1e-2), torch.optim.Adam([ref], lr=1e-2)
     for _ in range(20):
-        grads = [torch.randn_like(p) for p in ours]
-        opt.step(ours, grads)
-        for p, g in zip(ref, grads, strict=True):
-            p.grad = g.clone()
+        grad = torch.randn_like(ours)
+        opt.step(ours, grad)
+        ref.grad = grad.clone()
         ref_opt.step()
-    for a, b in zip(ours, ref, strict=True):
-        torch.testing.assert_close(a, b.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(ours, ref.detach(), rtol=1e-5, atol=1e-6)
 
 
 def test_agent_in_a_stack_equals_agent_alone():

@@ -46,19 +46,27 @@ def ddpg_update(
         y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
         q, acts = critic.forward(torch.cat([batch.obs, batch.actions], dim=2))
         td = q - y
-        critic_grads, _ = critic.backward(acts, (2.0 / n) * td)
-        critic_opt.step(critic.params, critic_grads)
+        critic_grad, _ = critic.backward(acts, (2.0 / n) * td)
+        assert critic_grad is not None
+        critic_opt.step(critic.flat, critic_grad)
 
         action, actor_acts = actor.forward(batch.obs)
         q_pi, critic_acts = critic.forward(torch.cat([batch.obs, action], dim=2))
         # d(-mean Q)/dQ = -1/n, carried back through the critic to its action input, then the actor.
-        _, grad_in = critic.backward(critic_acts, torch.full_like(q_pi, -1.0 / n), input_grad=True)
+        dq = torch.full_like(q_pi, -1.0 / n)
+        _, grad_in = critic.backward(critic_acts, dq, input_grad=True, param_grad=False)
         assert grad_in is not None
-        actor_grads, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
-        actor_opt.step(actor.params, actor_grads)
+        actor_grad, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
+        assert actor_grad is not None
+        actor_opt.step(actor.flat, actor_grad)
 
         critic_target.soft_update_from(critic, tau)
         actor_target.soft_update_from(actor, tau)
+    return td, q_pi
+
+
+def losses(td: torch.Tensor, q_pi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-agent critic loss mean(td^2) and actor loss -mean(Q(s, mu(s))) from `ddpg_update`'s output."""
     return (td * td).mean(dim=(1, 2)), -q_pi.mean(dim=(1, 2))
 
 
@@ -78,8 +86,8 @@ class DDPG:
         self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], [init])
         self.actor_target = self.actor.copy()
         self.critic_target = self.critic.copy()
-        self.actor_opt = Adam(self.actor.params, cfg.actor_lr)
-        self.critic_opt = Adam(self.critic.params, cfg.critic_lr)
+        self.actor_opt = Adam(self.actor.flat, cfg.actor_lr)
+        self.critic_opt = Adam(self.critic.flat, cfg.critic_lr)
 
         self.schedule = make_schedule(
             cfg.variant,
@@ -101,7 +109,7 @@ class DDPG:
         self.episode = 0  # training episodes begun
         self.env_steps = 0
         self.updates = 0
-        self.last_losses: dict[str, float] = {"critic_loss": math.nan, "actor_loss": math.nan}
+        self._last_update: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ------------------------------------------------------------------------------ acting
     def begin_episode(self, episode: int) -> None:
@@ -132,24 +140,23 @@ class DDPG:
 
     def observe(
         self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool
-    ) -> dict[str, float] | None:
-        """Store a transition and, once `learning_starts` steps are stored, do `gradient_steps` updates.
-
-        `terminated` must be False on a time-limit truncation, so the target bootstraps through it.
-        """
+    ) -> bool:
+        """Store a transition and, once `learning_starts` steps are stored, do `gradient_steps`
+        updates; returns whether it learned. `terminated` must be False on a time-limit
+        truncation, so the target bootstraps through it."""
         self.buffer.add(obs, action, reward, next_obs, terminated)
         self.env_steps += 1
         if self.env_steps < self.cfg.learning_starts or len(self.buffer) < self.batch_size:
-            return None
+            return False
         for _ in range(self.cfg.gradient_steps):
-            self.last_losses = self.update(self.buffer.sample(self.batch_size))
-        return self.last_losses
+            self.update(self.buffer.sample(self.batch_size))
+        return True
 
     # ------------------------------------------------------------------------------ learning
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> None:
         """One DDPG step on a `(B, ...)` batch (see `ddpg_update`)."""
         stacked = Batch(*(t.unsqueeze(0) for t in batch))
-        critic_loss, actor_loss = ddpg_update(
+        self._last_update = ddpg_update(
             self.actor,
             self.critic,
             self.actor_target,
@@ -161,6 +168,13 @@ class DDPG:
             self.cfg.tau,
         )
         self.updates += 1
+
+    @property
+    def last_losses(self) -> dict[str, float]:
+        """Critic and actor loss of the last update (NaN before the first), computed when asked."""
+        if self._last_update is None:
+            return {"critic_loss": math.nan, "actor_loss": math.nan}
+        critic_loss, actor_loss = losses(*self._last_update)
         return {"critic_loss": float(critic_loss[0]), "actor_loss": float(actor_loss[0])}
 
     # ---------------------------------------------------------------------------- checkpoints
@@ -172,10 +186,10 @@ class DDPG:
             "config": self.cfg.to_dict(),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
-            "actor": [p.clone() for p in self.actor.params],
-            "critic": [p.clone() for p in self.critic.params],
-            "actor_target": [p.clone() for p in self.actor_target.params],
-            "critic_target": [p.clone() for p in self.critic_target.params],
+            "actor": self.actor.flat.clone(),
+            "critic": self.critic.flat.clone(),
+            "actor_target": self.actor_target.flat.clone(),
+            "critic_target": self.critic_target.flat.clone(),
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
@@ -189,10 +203,10 @@ class DDPG:
     def load_state_dict(self, state: dict) -> None:
         check_checkpoint(state, self.obs_dim, self.action_dim)
         try:
-            self.actor.load_params(state["actor"])
-            self.critic.load_params(state["critic"])
-            self.actor_target.load_params(state["actor_target"])
-            self.critic_target.load_params(state["critic_target"])
+            self.actor.load_flat(state["actor"])
+            self.critic.load_flat(state["critic"])
+            self.actor_target.load_flat(state["actor_target"])
+            self.critic_target.load_flat(state["critic_target"])
             self.actor_opt.load_state_dict(state["actor_opt"])
             self.critic_opt.load_state_dict(state["critic_opt"])
         except (RuntimeError, KeyError, ValueError, TypeError) as err:

@@ -75,12 +75,16 @@ def run_episode(
     on_step: StepHook | None = None,
     on_transition: Callable[[np.ndarray, np.ndarray, float, np.ndarray, bool], None] | None = None,
     episode: int = 0,
+    spl: bool = False,
 ) -> EpisodeStats:
-    """Run one episode with `act`; `on_transition` sees (obs, action, reward, next_obs, terminated)."""
+    """Run one episode with `act`; `on_transition` sees (obs, action, reward, next_obs, terminated).
+
+    With `spl`, the layout's shortest collision-free path is computed (tens of ms: evaluation only).
+    """
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
-    shortest = shortest_path_length(base.layout, base.arena_half_m)
+    shortest = shortest_path_length(base.layout, base.arena_half_m) if spl else math.nan
     if on_step is not None:
         on_step(env, None, 0.0, info)
     prev = np.array(info["position"])
@@ -147,7 +151,8 @@ def evaluate(
     for i in range(episodes):
         if reset_policy is not None:
             reset_policy()
-        rows.append(run_episode(env, act, episode_seed(seed, i, stream=1), on_step_first if i == 0 else None))
+        hook = on_step_first if i == 0 else None
+        rows.append(run_episode(env, act, episode_seed(seed, i, stream=1), hook, spl=True))
     return summarize(rows)
 
 
