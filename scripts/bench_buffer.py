@@ -34,7 +34,10 @@ def sb3(capacity: int, n_add: int, n_sample: int) -> tuple[float, float]:
     from stable_baselines3.common.buffers import ReplayBuffer as SB3Buffer
 
     buf = SB3Buffer(
-        capacity, gym.spaces.Box(-1, 1, (OBS,)), gym.spaces.Box(-1, 1, (ACT,)), device="cpu",
+        capacity,
+        gym.spaces.Box(-1, 1, (OBS,)),
+        gym.spaces.Box(-1, 1, (ACT,)),
+        device="cpu",
         handle_timeout_termination=True,
     )
     o = np.zeros((1, OBS), np.float32)
@@ -66,16 +69,22 @@ def main() -> None:
     p.add_argument("--samples", type=int, default=5000)
     args = p.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores")
-    print(f"{'capacity':>9} | {'add us ours':>11} {'add us SB3':>10} {'ratio':>6} | "
-          f"{'sample us ours':>14} {'SB3':>6} {'ratio':>6}")
+    print(
+        f"{'capacity':>9} | {'add us ours':>11} {'add us SB3':>10} {'ratio':>6} | "
+        f"{'sample us ours':>14} {'SB3':>6} {'ratio':>6}"
+    )
     for capacity in (6350, 100_000):
         oa, os_ = ours(capacity, max(args.adds, capacity + 1), args.samples)
         sa, ss = sb3(capacity, max(args.adds, capacity + 1), args.samples)
-        print(f"{capacity:>9} | {oa * 1e6:11.2f} {sa * 1e6:10.2f} {sa / oa:5.2f}x | "
-              f"{os_ * 1e6:14.2f} {ss * 1e6:6.2f} {ss / os_:5.2f}x")
+        print(
+            f"{capacity:>9} | {oa * 1e6:11.2f} {sa * 1e6:10.2f} {sa / oa:5.2f}x | "
+            f"{os_ * 1e6:14.2f} {ss * 1e6:6.2f} {ss / os_:5.2f}x"
+        )
     small, big = capacity_change(10**3), capacity_change(10**6)
-    print(f"set_capacity with 10^3 stored: {small * 1e9:.0f} ns; with 10^6 stored: {big * 1e9:.0f} ns "
-          f"(ratio {big / small:.2f})")
+    print(
+        f"set_capacity with 10^3 stored: {small * 1e9:.0f} ns; with 10^6 stored: {big * 1e9:.0f} ns "
+        f"(ratio {big / small:.2f})"
+    )
 
 
 if __name__ == "__main__":

@@ -63,8 +63,10 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}; "
-          f"mujoco {mujoco.__version__}; MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}; "
+        f"mujoco {mujoco.__version__}; MUJOCO_GL={os.environ['MUJOCO_GL']}"
+    )
     env_sps = max(bench_env(args.steps) for _ in range(args.repeats))
     raw_sps = max(bench_raw(args.steps) for _ in range(args.repeats))
     print(f"env steps/s:              {env_sps:10.0f}   (10 physics steps each)")

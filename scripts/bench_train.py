@@ -118,7 +118,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=5000, help="timed env steps after warm-up")
     p.add_argument("--warmup", type=int, default=500)
-    p.add_argument("--episodes", type=int, default=100, help="episodes of the recording-cost runs")
+    p.add_argument("--episodes", type=int, default=Config().episodes, help="episodes of the recording-cost runs")
     p.add_argument("--eval-every", type=int, default=Config().eval_every)
     p.add_argument("--skip-sb3", action="store_true")
     args = p.parse_args()
@@ -131,8 +131,10 @@ def main() -> None:
         print(f"SB3 DDPG:      {sb3_sps:8.0f} env steps/s")
         print(f"ratio:         {ours_sps / sb3_sps:8.2f} x")
     off, on = recording_cost(args.episodes, args.eval_every)
-    print(f"{args.episodes} episodes, evaluation every {args.eval_every}: {off:.1f} s without recordings, "
-          f"{on:.1f} s with mp4 + MCAP: {on / off:.3f} x")
+    print(
+        f"{args.episodes} episodes, evaluation every {args.eval_every}: {off:.1f} s without recordings, "
+        f"{on:.1f} s with mp4 + MCAP: {on / off:.3f} x"
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Render the README picture: the default scene from the top and from the chase camera.
 
-    python scripts/render_scene.py --out docs/scene.png
+python scripts/render_scene.py --out docs/scene.png
 """
 
 from __future__ import annotations

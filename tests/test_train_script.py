@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
 import os
@@ -44,6 +45,9 @@ def test_tiny_run_writes_every_output(tmp_path):
             "4",
             "--eval-every",
             "2",
+            "--video-every",
+            "0",
+            "--mcap-images",
             "--checkpoint-every",
             "2",
             *TINY,
@@ -81,21 +85,28 @@ def test_tiny_run_writes_every_output(tmp_path):
     reader.close()
 
     with open(run / "videos" / "episode_000002_default.mcap", "rb") as f:
-        counts, schemas = {}, {}
+        counts, schemas, decoded = {}, {}, collections.defaultdict(list)
         for schema, channel, message in make_reader(f).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             schemas[channel.topic] = schema.name
             assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
-            json.loads(message.data)
+            decoded[channel.topic].append(json.loads(message.data))
     assert schemas == {
         "/tf": "foxglove.FrameTransform",
         "/robot/pose": "foxglove.PoseInFrame",
         "/robot/scan": "foxglove.LaserScan",
         "/scene": "foxglove.SceneUpdate",
         "/agent": "vcep_mj.AgentStep",
+        "/camera/image": "foxglove.CompressedImage",
     }
     assert counts["/scene"] == 1
-    assert counts["/tf"] == counts["/robot/scan"] == counts["/agent"] == steps + 1
+    obstacles = decoded["/scene"][0]["entities"][0]["cubes"]
+    assert len(obstacles) == 4 + 5  # the walls and the default layout's boxes
+    scan = decoded["/robot/scan"][0]
+    assert len(scan["ranges"]) == 3 and scan["start_angle"] < 0 < scan["end_angle"]
+    assert all(0 < r <= 1.5 for r in scan["ranges"])
+    assert decoded["/tf"][-1]["timestamp"]["sec"] * 10**9 + decoded["/tf"][-1]["timestamp"]["nsec"] == steps * 10**8
+    assert counts["/tf"] == counts["/robot/scan"] == counts["/agent"] == counts["/camera/image"] == steps + 1
 
 
 def _wait_for(predicate, timeout=120.0):

@@ -86,7 +86,12 @@ class Config:
     checkpoint_every: int = 25
     """Checkpoint every N episodes (and at the end)."""
     video: bool = True
-    """Write an mp4 and an MCAP of the first episode of each evaluation."""
+    """Record the first episode of evaluations: an MCAP every time, an mp4 as video_every says."""
+    video_every: int = 100
+    """Write the mp4 at evaluations whose episode is a multiple of this, and at the last (0: every
+    evaluation). Rendering costs about 4 ms a frame in software GL."""
+    mcap_images: bool = False
+    """Also put the rendered camera frames (JPEG) in the MCAP, as foxglove.CompressedImage."""
     video_width: int = 320
     """Frame width of the videos (pixels)."""
     video_height: int = 240
@@ -117,7 +122,7 @@ class Config:
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("learning_starts", "eval_every", "checkpoint_every", "torch_threads"):
+        for name in ("learning_starts", "eval_every", "checkpoint_every", "torch_threads", "video_every"):
             value = getattr(self, name)
             if int(value) != value or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")

@@ -387,6 +387,9 @@ class PathPlanningEnv(gym.Env):
             return None
         assert self.model is not None and self.data is not None
         if self._renderer is None:
+            # The offscreen buffer must hold the frame; the scene file's size is only a default.
+            vis = self.model.vis.global_
+            vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
         self._renderer.update_scene(self.data, camera=self.camera, scene_option=self._scene_option)
         self._draw_rays(self._renderer.scene)

@@ -214,6 +214,7 @@ class EpisodeRecorder:
                 pixelformat="yuv420p",
                 macro_block_size=16,
                 quality=7,
+                ffmpeg_params=["-preset", "ultrafast"],
             )
         if self.mcap_path is not None:
             self._mcap_file = open(_partial(self.mcap_path), "wb")  # noqa: SIM115 (closed in close())

@@ -11,7 +11,8 @@ Run folder layout (`runs/<name>/`):
 | `tb/`                        | every episode                    | TensorBoard events, the same scalars      |
 | `checkpoints/last.pt`        | every `checkpoint_every` and end | everything to resume exactly (atomic)     |
 | `checkpoints/episode_N.pt`   | same                             | a copy kept per checkpoint                |
-| `videos/episode_N_<layout>.mp4/.mcap` | every evaluation        | first evaluation episode, Foxglove MCAP   |
+| `videos/episode_N_<layout>.mcap` | every evaluation             | first evaluation episode, for Foxglove    |
+| `videos/episode_N_<layout>.mp4`  | evaluations at `video_every` | the same episode rendered (10 fps)        |
 | `summary.json`               | at the end                       | final evaluation and timings              |
 """
 
@@ -254,13 +255,16 @@ class Run:
 
     def _evaluate(self, episode: int, tb) -> dict[str, Any]:
         results = {}
+        every = self.cfg.video_every
+        mp4 = self.videos and (every == 0 or episode % every == 0 or episode == self.cfg.episodes)
         for layout, env in self.eval_envs.items():
             stem = self.video_dir / f"episode_{episode:06d}_{layout}"
             self.video_dir.mkdir(parents=True, exist_ok=True)
             recorder = EpisodeRecorder(
                 stem,
-                video=self.videos,
-                mcap=True,
+                video=mp4,
+                mcap=self.cfg.video,
+                mcap_images=self.cfg.mcap_images and self.videos,
                 capacity=self.agent.buffer.capacity,
                 buffer_size=len(self.agent.buffer),
             )
