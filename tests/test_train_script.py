@@ -236,3 +236,30 @@ def test_unwritable_output_folder_is_reported(tmp_path):
     blocker.write_text("not a folder")
     r = _run(["--out", str(blocker), "--episodes", "1"])
     assert r.returncode == 2 and "cannot write" in r.stderr
+
+
+EVALUATE = [sys.executable, str(ROOT / "scripts" / "evaluate.py")]
+
+
+def test_evaluate_script_runs_checkpoint_and_baseline_and_records(tmp_path):
+    assert _run(["--out", str(tmp_path), "--name", "e", "--episodes", "2", "--no-video", *TINY]).returncode == 0
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    args = [str(tmp_path / "e"), "--layout", "heldout_mirror", "--episodes", "2", "--record-episode", "1"]
+    r = subprocess.run(EVALUATE + args, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "e" / "evaluation"
+    summaries = json.loads((out / "summary_heldout_mirror.json").read_text())
+    assert [s["policy"] for s in summaries] == ["ddpg", "baseline"]
+    for s in summaries:
+        assert s["episodes"] == 2 and 0.0 <= s["success_rate"] <= 1.0 and s["layout"] == "heldout_mirror"
+        assert {"collisions", "path_length_m", "spl", "return"} <= set(s)
+    for name in ("ddpg", "baseline"):
+        assert imageio.get_reader(out / f"{name}_heldout_mirror_episode1.mp4").count_frames() > 1
+        assert (out / f"{name}_heldout_mirror_episode1.mcap").stat().st_size > 0
+    bad = subprocess.run(
+        EVALUATE + [str(tmp_path / "e"), "--layout", "atlantis"], capture_output=True, text=True, env=env
+    )
+    assert bad.returncode == 2 and "unknown layout 'atlantis'" in bad.stderr
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    bad = subprocess.run(EVALUATE + [str(tmp_path / "junk.pt")], capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "corrupt" in bad.stderr

@@ -1,0 +1,109 @@
+"""Evaluate a checkpoint (or the scripted baseline) with deterministic episodes, and record one.
+
+    python scripts/evaluate.py runs/vcep0 --layout heldout_cluttered --episodes 20
+    python scripts/evaluate.py runs/vcep0/checkpoints/episode_000100.pt --record-episode 3
+    python scripts/evaluate.py --baseline --layout slalom
+
+Prints and saves (`--out`, default: the run folder's `evaluation/`) a summary per policy: success
+rate, collisions, path length, SPL and return. With a checkpoint, the scripted baseline runs too
+on the same episodes, unless `--no-baseline`. Exit code 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from vcep_mj.baseline import ScriptedPolicy  # noqa: E402
+from vcep_mj.cli import fail  # noqa: E402
+from vcep_mj.config import Config  # noqa: E402
+from vcep_mj.ddpg import DDPG  # noqa: E402
+from vcep_mj.recording import EpisodeRecorder, gl_available  # noqa: E402
+from vcep_mj.run import atomic_write_text  # noqa: E402
+from vcep_mj.training import episode_seed, make_env, run_episode, summarize  # noqa: E402
+
+
+def _checkpoint_path(target: Path) -> Path:
+    return target / "checkpoints" / "last.pt" if target.is_dir() else target
+
+
+def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool) -> dict:
+    env = make_env(cfg, layout=args.layout, render_mode="rgb_array" if video else None)
+    rows = []
+    for i in range(args.episodes):
+        reset()
+        recorder = None
+        if i == args.record_episode:
+            recorder = EpisodeRecorder(out / f"{name}_{args.layout}_episode{i}", video=video, mcap=True)
+        seed = episode_seed(args.seed, i, stream=1)
+        if recorder is None:
+            rows.append(run_episode(env, act, seed, spl=True))
+        else:
+            with recorder:
+                rows.append(run_episode(env, act, seed, on_step=recorder, spl=True))
+    env.close()
+    summary = {"policy": name, "layout": args.layout, **summarize(rows)}
+    print(
+        f"{name:>9} on {args.layout}: success {summary['success_rate']:.2f}, collisions "
+        f"{summary['collisions']:.2f}, path {summary['path_length_m']:.2f} m, SPL {summary['spl']:.2f}, "
+        f"return {summary['return']:.1f} ({args.episodes} episodes)"
+    )
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("target", nargs="?", type=Path, help="a run folder or a checkpoint file")
+    p.add_argument("--baseline", action="store_true", help="evaluate only the scripted baseline")
+    p.add_argument("--no-baseline", action="store_true", help="do not run the scripted baseline beside it")
+    p.add_argument("--layout", default="default", help="layout to evaluate on (default: default)")
+    p.add_argument("--episodes", type=int, default=10, help="deterministic episodes (default: 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes' start poses (default: 0)")
+    p.add_argument("--record-episode", type=int, default=0, help="episode to record as mp4 + MCAP (-1: none)")
+    p.add_argument("--out", type=Path, default=None, help="output folder")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        fail(f"--episodes must be >= 1, got {args.episodes}")
+    if args.target is None and not args.baseline:
+        fail("give a run folder or checkpoint, or --baseline")
+    try:
+        Config(layout=args.layout)  # validates the name before anything is loaded
+        if args.target is not None and not args.baseline:
+            ckpt = _checkpoint_path(args.target)
+            probe = make_env(Config())
+            agent, _ = DDPG.load(ckpt, probe.observation_space.shape[0], probe.action_space.shape[0])
+            cfg = agent.cfg
+            out = args.out or (
+                ckpt.parent.parent / "evaluation" if args.target.is_dir() else ckpt.parent / "evaluation"
+            )
+        else:
+            agent, cfg = None, Config()
+            out = args.out or Path("runs") / "baseline_evaluation"
+        cfg = Config.from_dict({**cfg.to_dict(), "layout": args.layout})
+        out.mkdir(parents=True, exist_ok=True)
+    except ValueError as err:
+        fail(str(err))
+    except OSError as err:
+        fail(f"cannot write to {str(out)!r}: {err.strerror or err}")
+    video, reason = gl_available()
+    if not video:
+        print(f"note: mp4 off, no OpenGL for offscreen rendering ({reason})")
+    summaries = []
+    if agent is not None:
+        summaries.append(evaluate_policy("ddpg", agent.act, lambda: None, cfg, args, out, video))
+    if agent is None or not args.no_baseline:
+        policy = ScriptedPolicy()
+        summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video))
+    atomic_write_text(out / f"summary_{args.layout}.json", json.dumps(summaries, indent=2) + "\n")
+    print(f"wrote {out / f'summary_{args.layout}.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
