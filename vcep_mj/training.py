@@ -87,7 +87,7 @@ def run_episode(
     shortest = shortest_path_length(base.layout, base.arena_half_m) if spl else math.nan
     if on_step is not None:
         on_step(env, None, 0.0, info)
-    prev = np.array(info["position"])
+    prev = info["position"]
     total, length, steps = 0.0, 0.0, 0
     while True:
         action = act(obs)
@@ -96,9 +96,9 @@ def run_episode(
             on_transition(obs, action, reward, next_obs, terminated)
         if on_step is not None:
             on_step(env, action, reward, info)
-        pos = np.array(info["position"])
+        pos = info["position"]
         if not info["collided"]:  # a respawn jump is not driven path
-            length += float(np.linalg.norm(pos - prev))
+            length += math.hypot(pos[0] - prev[0], pos[1] - prev[1])
         prev = pos
         total += reward
         steps += 1

@@ -1,0 +1,241 @@
+"""The paper's comparison, reproduced with many seeds: DDPG-nature, DDPG-other and DDPG-vcep at
+100, 500, 1000, 1500 and 2000 training episodes, 10 seeds, confidence intervals.
+
+    python scripts/compare.py                               # the full default study
+    python scripts/compare.py --quick                       # a tiny study in a couple of minutes
+    python scripts/compare.py --seeds 5 --budgets 100 500   # a smaller one
+    python scripts/compare.py --backend ray --address HEAD:6379
+
+Writes into the study folder (default `studies/default`, `studies/quick` with --quick): one figure
+per budget (reward per episode, smoothed, mean and 95% band over seeds), a capacity figure,
+`results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
+CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
+machine, versions and the command. `--report docs/RESULTS.md` also writes the report there.
+Started again, a study skips the jobs it has finished (`jobs/*.json`). See `vcep_mj.study` for the
+work plan.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import platform  # noqa: E402
+import shlex  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from vcep_mj.buffer import VARIANTS  # noqa: E402
+from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci  # noqa: E402
+from vcep_mj.study import (  # noqa: E402
+    EVAL_LAYOUTS,
+    METRICS,
+    PAPER_BUDGETS,
+    LocalBackend,
+    RayBackend,
+    assemble,
+    fmt_ci,
+    plan,
+    run_study,
+    score_matrix,
+)
+
+QUICK = {
+    "seeds": 2,
+    "budgets": [6, 12],
+    # C0 = 200 so that the capacity matters within a few short episodes.
+    "overrides": {"max_episode_steps": 60, "learning_starts": 100, "eval_episodes": 2, "buffer_c0": 200},
+}
+COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
+
+
+def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for b in budgets:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        window = max(1, b // 20)
+        for v in variants:
+            curves = data[f"{v}/{b}"]["returns"]
+            if curves.size == 0:
+                continue
+            mean, lo, hi = mean_ci(smooth(curves, window))
+            x = np.arange(1, curves.shape[1] + 1)
+            ax.plot(x, mean, color=COLORS[v], label=f"DDPG-{v} ({curves.shape[0]} seeds)")
+            ax.fill_between(x, lo, hi, color=COLORS[v], alpha=0.2)
+        ax.set_xlabel("training episode")
+        ax.set_ylabel(f"episode reward (moving average of {window})")
+        ax.set_title(f"Training {b} episodes: mean and 95% confidence band over seeds")
+        ax.legend()
+        fig.tight_layout()
+        path = out / f"reward_{b}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    top = max(budgets)
+    for v in variants:
+        caps = data[f"{v}/{top}"]["capacity"]
+        if caps.size:
+            ax.plot(np.arange(1, caps.shape[1] + 1), caps[0], color=COLORS[v], label=f"DDPG-{v}")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("replay capacity (transitions)")
+    ax.set_title(f"Replay capacity over {top} episodes")
+    ax.legend()
+    fig.tight_layout()
+    path = out / "capacity.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+    return paths
+
+
+def tables(data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int):
+    """Rows for the CSV and Markdown lines for one set of layouts."""
+    rows, lines = [], []
+    head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | P(vcep > this), return |"
+    lines += [head, "|" + "---|" * (len(METRICS) + 4)]
+    for b in budgets:
+        vcep_return = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return") if "vcep" in variants else None
+        for v in variants:
+            evals = data[f"{v}/{b}"]["evals"]
+            if not evals:
+                lines.append(f"| DDPG-{v} | {b} | 0 | " + " | ".join("n/a" for _ in METRICS) + " | |")
+                continue
+            cells, row = [], {"variant": v, "budget": b, "seeds": len(evals), "layouts": " ".join(layouts)}
+            for metric in METRICS:
+                est, lo, hi = stratified_bootstrap_ci(score_matrix(evals, layouts, metric), iqm, reps=reps)
+                row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+                cells.append(fmt_ci(est, lo, hi))
+            poi = ""
+            if vcep_return is not None and v != "vcep" and len(vcep_return):
+                p, lo, hi = probability_of_improvement(vcep_return, score_matrix(evals, layouts, "return"), reps=reps)
+                row.update({"p_vcep_better": p, "p_vcep_better_lo": lo, "p_vcep_better_hi": hi})
+                poi = fmt_ci(p, lo, hi)
+            lines.append(f"| DDPG-{v} | {b} | {len(evals)} | " + " | ".join(cells) + f" | {poi} |")
+            rows.append(row)
+    return rows, lines
+
+
+def verdict(data: dict, budgets: list[int], layouts: tuple[str, ...], reps: int) -> list[str]:
+    """Plain sentences: does vcep beat each of the others, budget by budget?"""
+    out = []
+    for b in budgets:
+        v = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return")
+        for other in ("nature", "other"):
+            o = score_matrix(data[f"{other}/{b}"]["evals"], layouts, "return")
+            if not len(v) or not len(o):
+                continue
+            p, lo, hi = probability_of_improvement(v, o, reps=reps)
+            if lo > 0.5:
+                word = "better than"
+            elif hi < 0.5:
+                word = "worse than"
+            else:
+                word = "not distinguishable from"
+            out.append(f"- {b} episodes: vcep is {word} {other} (P(vcep > {other}) = {fmt_ci(p, lo, hi)}).")
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=10, help="seeds per variant and budget (default: 10)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--budgets", type=int, nargs="+", default=list(PAPER_BUDGETS))
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/default or studies/quick)")
+    p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
+    p.add_argument("--quick", action="store_true", help="two seeds, budgets 6 and 12, short episodes, C0 = 200")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--address", default=None, help="Ray head address (with --backend ray)")
+    p.add_argument("--bootstrap-reps", type=int, default=2000)
+    args = p.parse_args()
+    overrides = {"eval_layouts": list(EVAL_LAYOUTS), "eval_episodes": 10, "video": False}
+    if args.quick:
+        args.seeds, args.budgets = QUICK["seeds"], QUICK["budgets"]
+        overrides.update(QUICK["overrides"])
+    if any(b < 1 for b in args.budgets) or args.seeds < 1:
+        print(f"error: budgets and --seeds must be >= 1, got {args.budgets} and {args.seeds}", file=sys.stderr)
+        return 2
+    out = args.out or Path("studies") / ("quick" if args.quick else "default")
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    budgets = sorted(set(args.budgets))
+    jobs = plan(args.variants, seeds, budgets, overrides, out)
+    n_episodes = sum(j.last_episode - j.first_episode + 1 for j in jobs)
+    print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
+    backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)
+    t0 = time.perf_counter()
+    results, errors = run_study(out, jobs, backend)
+    wall = time.perf_counter() - t0
+
+    data = assemble(results, args.variants, seeds, budgets)
+    figs = figures(data, args.variants, budgets, out)
+    held_out = tuple(lay for lay in EVAL_LAYOUTS if lay.startswith("heldout_"))
+    rows_train, md_train = tables(data, args.variants, budgets, ("default",), args.bootstrap_reps)
+    rows_held, md_held = tables(data, args.variants, budgets, held_out, args.bootstrap_reps)
+    with open(out / "results.csv", "w", newline="") as f:
+        fields = sorted(
+            {k for r in rows_train + rows_held for k in r}, key=lambda k: (k not in ("variant", "budget"), k)
+        )
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows_train + rows_held)
+
+    import matplotlib
+    import mujoco
+    import torch
+
+    job_walls = [r["wall_s"] for r in results.values()]
+    command = "python scripts/compare.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    lines = [
+        "# The paper's comparison, with seeds and confidence intervals",
+        "",
+        f"Generated by `{command.strip()}`. Every number below comes from that command.",
+        "",
+        f"- Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}; Python "
+        f"{platform.python_version()}, mujoco {mujoco.__version__}, torch {torch.__version__}, numpy "
+        f"{np.__version__}, matplotlib {matplotlib.__version__}.",
+        f"- Study: variants {', '.join(args.variants)}; budgets {', '.join(map(str, budgets))} episodes; "
+        f"seeds {seeds[0]}..{seeds[-1]}; {len(jobs)} jobs, {n_episodes} training episodes "
+        f"(prefix sharing: see `vcep_mj/study.py`).",
+        f"- Wall time: {wall / 60:.1f} min for this invocation ({len(job_walls)} jobs done, "
+        f"{sum(job_walls) / 60:.1f} min of worker time; per job {min(job_walls, default=0):.0f} to "
+        f"{max(job_walls, default=0):.0f} s).",
+        f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
+        "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
+        "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
+        "the probability that a vcep seed beats a seed of that variant on evaluation return.",
+        "",
+    ]
+    if errors:
+        lines += ["## Failed jobs", ""] + [f"- `{k}`: {v}" for k, v in sorted(errors.items())] + [""]
+    lines += ["## Verdict on the paper's claim (training layout)", ""]
+    lines += verdict(data, budgets, ("default",), args.bootstrap_reps) or ["- (needs vcep and another variant)"]
+    lines += ["", "## Training layout (`default`)", ""] + md_train
+    lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
+    lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
+    report = "\n".join(lines) + "\n"
+    (out / "results.md").write_text(report)
+    print(report)
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        rel = os.path.relpath(out, args.report.parent)
+        args.report.write_text(report.replace("](", f"]({rel}/").replace(f"]({rel}/http", "](http"))
+        print(f"wrote {args.report}")
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""Statistics of the study against their definitions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
+
+
+def test_iqm_is_mean_of_middle_half():
+    assert iqm(np.array([0, 1, 2, 3, 4, 5, 6, 100])) == pytest.approx(np.mean([2, 3, 4, 5]))
+    assert iqm(np.arange(4)) == pytest.approx(1.5)
+
+
+def test_bootstrap_ci_brackets_estimate_and_narrows_with_more_runs():
+    rng = np.random.default_rng(0)
+    small = rng.normal(size=(5, 2))
+    big = rng.normal(size=(200, 2))
+    est, lo, hi = stratified_bootstrap_ci(small, reps=500)
+    assert lo <= est <= hi
+    _, lo2, hi2 = stratified_bootstrap_ci(big, reps=500)
+    assert hi2 - lo2 < hi - lo
+    assert lo2 < 0.0 < hi2  # the true IQM of a standard normal is 0
+
+
+def test_probability_of_improvement():
+    same = np.arange(10.0)[:, None]
+    assert probability_of_improvement(same, same, reps=100)[0] == pytest.approx(0.5)
+    assert probability_of_improvement(same + 100, same, reps=100)[0] == pytest.approx(1.0)
+    assert probability_of_improvement(same, same + 100, reps=100)[0] == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="same tasks"):
+        probability_of_improvement(np.zeros((3, 2)), np.zeros((3, 1)))
+
+
+def test_mean_ci_and_smooth():
+    curves = np.array([[0.0, 2.0], [2.0, 4.0]])
+    mean, lo, hi = mean_ci(curves)
+    np.testing.assert_allclose(mean, [1.0, 3.0])
+    np.testing.assert_allclose(hi - mean, 1.96 * np.sqrt(2) / np.sqrt(2))
+    assert np.all(lo < mean)
+    np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])

@@ -1,0 +1,77 @@
+"""The study: its work plan, prefix sharing, failure handling, and the --quick command end to end."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vcep_mj.study import Job, LocalBackend, assemble, plan, run_job, run_study
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = {"max_episode_steps": 40, "learning_starts": 60, "eval_episodes": 2, "buffer_c0": 100, "batch_size": 16,
+        "hidden_sizes": [16, 16], "eval_layouts": ["default", "heldout_mirror"], "video": False}  # fmt: skip
+
+
+def test_plan_shares_prefixes():
+    jobs = {j.job_id: j for j in plan(["nature", "other", "vcep"], [0], [100, 500, 1000, 1500, 2000], {}, Path("s"))}
+    assert jobs["nature_seed0"].last_episode == 2000 and jobs["nature_seed0"].checkpoint_at == [50, 250, 500, 750, 1000]
+    assert jobs["vcep_seed0"].eval_at == [100, 500, 1000, 1500, 2000]
+    assert (jobs["other_b500_seed0"].first_episode, jobs["other_b500_seed0"].last_episode) == (251, 500)
+    total = sum(j.last_episode - j.first_episode + 1 for j in jobs.values())
+    assert total == 2000 + 2000 + (100 + 500 + 1000 + 1500 + 2000) // 2
+
+
+def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
+    jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
+    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=2), log=lambda *_: None)
+    assert not errors
+    branched = assemble(results, ["other"], [0], [6])["other/6"]
+    scratch_job = Job("other_scratch", "other", 0, 1, 6, [6], budget=6, config=TINY)
+    scratch = run_job(dataclasses.asdict(scratch_job), str(tmp_path))
+    np.testing.assert_array_equal(branched["returns"][0], scratch["curve"]["return"])
+    np.testing.assert_array_equal(branched["capacity"][0], scratch["curve"]["capacity"])
+    assert branched["capacity"][0].tolist() == [100, 100, 100, 200, 200, 200]
+    assert {k: v for k, v in branched["evals"][0].items() if k != "seed"} == scratch["evals"]["6"]
+
+
+def test_failed_job_is_retried_then_reported(tmp_path):
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    bad = Job("other_b6_seed0", "other", 0, 4, 6, [6], start_checkpoint=str(junk), budget=6, config=TINY)
+    messages = []
+    results, errors = run_study(tmp_path, [bad], LocalBackend(workers=1), log=messages.append)
+    assert not results and "corrupt" in errors["other_b6_seed0"]
+    assert any("FAILED other_b6_seed0" in m for m in messages)
+
+
+def test_quick_study_writes_figures_tables_and_report(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    out = tmp_path / "quick"
+    cmd = [
+        sys.executable,
+        str(ROOT / "scripts" / "compare.py"),
+        "--quick",
+        "--out",
+        str(out),
+        "--report",
+        str(tmp_path / "R.md"),
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for name in ("reward_6.png", "reward_12.png", "capacity.png", "results.md", "results.csv"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 2 * 2  # variants x budgets x (training layout, held-out layouts)
+    assert {r["variant"] for r in rows} == {"nature", "other", "vcep"}
+    report = (tmp_path / "R.md").read_text()
+    assert "Verdict" in report and "quick/reward_6.png" in report and "cores" in report
+    # Started again, the study does no work twice.
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
