@@ -41,6 +41,7 @@ from vcep_mj.study import (  # noqa: E402
     RayBackend,
     assemble,
     fmt_ci,
+    load_done,
     plan,
     run_study,
     score_matrix,
@@ -160,6 +161,7 @@ def main() -> int:
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray head address (with --backend ray)")
     p.add_argument("--bootstrap-reps", type=int, default=2000)
+    p.add_argument("--report-only", action="store_true", help="run nothing; report the jobs already done")
     args = p.parse_args()
     overrides = {"eval_layouts": list(EVAL_LAYOUTS), "eval_episodes": 10, "video": False}
     if args.quick:
@@ -177,7 +179,14 @@ def main() -> int:
     print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
     backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)
     t0 = time.perf_counter()
-    results, errors = run_study(out, jobs, backend)
+    if args.report_only:
+        results, errors = run_study(out, [], backend)
+        results.update(load_done(out, jobs))
+        missing = [j.job_id for j in jobs if j.job_id not in results]
+        if missing:
+            errors = {job_id: "not run yet (--report-only)" for job_id in missing}
+    else:
+        results, errors = run_study(out, jobs, backend)
     wall = time.perf_counter() - t0
 
     data = assemble(results, args.variants, seeds, budgets)

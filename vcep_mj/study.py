@@ -250,6 +250,16 @@ class RayBackend:
                 on_done(job_id, None, f"{type(err).__name__}: {err}")
 
 
+def load_done(study_dir: Path, jobs: list[Job]) -> dict[str, dict]:
+    """Results of the jobs that have finished (their JSON files exist)."""
+    job_dir = Path(study_dir) / "jobs"
+    return {
+        j.job_id: json.loads((job_dir / f"{j.job_id}.json").read_text())
+        for j in jobs
+        if (job_dir / f"{j.job_id}.json").exists()
+    }
+
+
 def run_study(
     study_dir: Path,
     jobs: list[Job],
