@@ -15,7 +15,7 @@ $(VENV)/.installed: pyproject.toml
 	@ldconfig -p | grep -q 'libEGL.so.1' || { [ "$$(id -u)" = 0 ] && apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri >/dev/null; } || echo "warning: no libEGL; videos will be off"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q "$(TORCH)"
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q -e ".[dev,ray]"
 	touch $@
 
 train: $(VENV)/.installed

@@ -2,37 +2,61 @@
 
     python scripts/bench_env.py [--steps 20000]
 
-Prints env steps/s (PathPlanningEnv.step with a random action, resets included) beside raw
-`mujoco.mj_step` calls for the same number of physics substeps on the same compiled model, their
-ratio, and rendered frames/s at 320x240 and 640x480 (MUJOCO_GL, default egl).
+Prints env steps/s (PathPlanningEnv.step with a random action, resets included) beside the raw
+physics of the same run: the time spent in the env's own `mujoco.mj_step` calls (10 substeps each,
+same model, same states), timed by wrapping `mj_step`. Their ratio is the env's overhead. Also a
+free-running `mj_step` loop on the same model for reference, and rendered frames/s at 320x240 and
+640x480 (MUJOCO_GL, default egl).
 """
 
 from __future__ import annotations
 
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
+
+# isort: split
+import argparse
 import os
+import platform
+import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import argparse  # noqa: E402
-import platform  # noqa: E402
-import time  # noqa: E402
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from vcep_mj.env import PathPlanningEnv  # noqa: E402
+from vcep_mj.env import PathPlanningEnv
 
 
-def bench_env(steps: int) -> float:
+def bench_env(steps: int) -> tuple[float, float]:
+    """(env steps/s, physics-only steps/s) of one run; physics = time inside the env's mj_step calls."""
+    import vcep_mj.env as env_module
+
     env = PathPlanningEnv(layout="default")
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, 1)).astype(np.float32)
+    physics = [0.0]
+    real_step = mujoco.mj_step
+
+    def timed_step(m, d, nstep=1):
+        t = time.perf_counter()
+        real_step(m, d, nstep=nstep)
+        physics[0] += time.perf_counter() - t
+
     t0 = time.perf_counter()
     for a in actions:
         _, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             env.reset()
-    return steps / (time.perf_counter() - t0)
+    plain = steps / (time.perf_counter() - t0)
+    # The same steps again, timing only the physics (the wrapper's own cost lands in "env").
+    env.reset(seed=0)
+    env_module.mujoco.mj_step = timed_step
+    try:
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+    finally:
+        env_module.mujoco.mj_step = real_step
+    return plain, steps / physics[0]
 
 
 def bench_raw(steps: int) -> float:
@@ -67,11 +91,13 @@ def main() -> None:
         f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}; "
         f"mujoco {mujoco.__version__}; MUJOCO_GL={os.environ['MUJOCO_GL']}"
     )
-    env_sps = max(bench_env(args.steps) for _ in range(args.repeats))
-    raw_sps = max(bench_raw(args.steps) for _ in range(args.repeats))
-    print(f"env steps/s:              {env_sps:10.0f}   (10 physics steps each)")
-    print(f"raw mj_step x10 per s:    {raw_sps:10.0f}")
-    print(f"env cost / raw physics:   {raw_sps / env_sps:10.2f} x")
+    runs = [bench_env(args.steps) for _ in range(args.repeats)]
+    env_sps, phys_sps = max(r[0] for r in runs), max(r[1] for r in runs)
+    free_sps = max(bench_raw(args.steps) for _ in range(args.repeats))
+    print(f"env steps/s:                       {env_sps:8.0f}   (10 physics steps each, resets included)")
+    print(f"its physics alone (mj_step x10)/s: {phys_sps:8.0f}")
+    print(f"env cost / its raw physics:        {phys_sps / env_sps:8.2f} x")
+    print(f"free-running mj_step x10 per s:    {free_sps:8.0f}   (reference: robot pushing into a wall)")
     for w, h in ((320, 240), (640, 480)):
         fps = max(bench_render(w, h, args.frames) for _ in range(args.repeats))
         print(f"rendered frames/s {w}x{h}: {fps:8.0f}   (step + render)")

@@ -13,22 +13,22 @@ The recording cost: `scripts/train.py`-style runs (vcep variant) with evaluation
 
 from __future__ import annotations
 
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
+
+# isort: split
+import argparse
 import os
+import platform
+import tempfile
+import time
+from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
+import torch
 
-import argparse  # noqa: E402
-import platform  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-from vcep_mj.config import Config  # noqa: E402
-from vcep_mj.ddpg import DDPG  # noqa: E402
-from vcep_mj.training import make_env, train_episode  # noqa: E402
+from vcep_mj.config import Config
+from vcep_mj.ddpg import DDPG
+from vcep_mj.training import make_env, train_episode
 
 
 def ours(steps: int, warmup: int) -> float:

@@ -17,23 +17,23 @@ work plan.
 
 from __future__ import annotations
 
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
+
+# isort: split
+import argparse
+import csv
 import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import argparse  # noqa: E402
-import csv  # noqa: E402
-import platform  # noqa: E402
-import shlex  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from vcep_mj.buffer import VARIANTS  # noqa: E402
-from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci  # noqa: E402
-from vcep_mj.study import (  # noqa: E402
+from vcep_mj.buffer import VARIANTS
+from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
+from vcep_mj.study import (
     EVAL_LAYOUTS,
     METRICS,
     PAPER_BUDGETS,

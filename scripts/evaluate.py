@@ -11,22 +11,22 @@ on the same episodes, unless `--no-baseline`. Exit code 2 on bad input.
 
 from __future__ import annotations
 
-import os
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+# isort: split
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import sys
+from pathlib import Path
 
-from vcep_mj.baseline import ScriptedPolicy  # noqa: E402
-from vcep_mj.cli import fail  # noqa: E402
-from vcep_mj.config import Config  # noqa: E402
-from vcep_mj.ddpg import DDPG  # noqa: E402
-from vcep_mj.recording import EpisodeRecorder, gl_available  # noqa: E402
-from vcep_mj.run import atomic_write_text  # noqa: E402
-from vcep_mj.training import episode_seed, make_env, run_episode, summarize  # noqa: E402
+from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.cli import fail
+from vcep_mj.config import Config
+from vcep_mj.ddpg import DDPG
+from vcep_mj.recording import EpisodeRecorder, gl_available
+from vcep_mj.run import atomic_write_text
+from vcep_mj.training import episode_seed, make_env, run_episode, summarize
 
 
 def _checkpoint_path(target: Path) -> Path:

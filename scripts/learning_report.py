@@ -8,22 +8,22 @@ Runs go to `spawn` worker processes, one per core (MuJoCo's GL contexts must not
 
 from __future__ import annotations
 
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
+
+# isort: split
+import argparse
+import json
+import multiprocessing as mp
 import os
+import platform
+import sys
+import time
+from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import multiprocessing as mp  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from vcep_mj.buffer import VARIANTS  # noqa: E402
-from vcep_mj.config import Config  # noqa: E402
+from vcep_mj.buffer import VARIANTS
+from vcep_mj.config import Config
 
 LAYOUTS = ("default", "heldout_cluttered", "heldout_mirror")
 

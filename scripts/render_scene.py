@@ -5,18 +5,18 @@ python scripts/render_scene.py --out docs/scene.png
 
 from __future__ import annotations
 
-import os
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+# isort: split
 
-import argparse  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+from pathlib import Path
 
-import imageio.v2 as imageio  # noqa: E402
-import numpy as np  # noqa: E402
+import imageio.v2 as imageio
+import numpy as np
 
-from vcep_mj.baseline import ScriptedPolicy  # noqa: E402
-from vcep_mj.env import PathPlanningEnv  # noqa: E402
+from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.env import PathPlanningEnv
 
 
 def main() -> None:

@@ -10,17 +10,17 @@ recording in progress and prints how to resume. Exit code 2 on bad input.
 
 from __future__ import annotations
 
-import os
+import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+# isort: split
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import sys
+import time
+from pathlib import Path
 
-from vcep_mj.cli import UsageError, add_config_flags, config_from_args, fail, given_flags  # noqa: E402
-from vcep_mj.run import Interrupted, Run  # noqa: E402
+from vcep_mj.cli import UsageError, add_config_flags, config_from_args, fail, given_flags
+from vcep_mj.run import Interrupted, Run
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,3 +75,22 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     # Started again, the study does no work twice.
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
+
+
+def test_ray_backend_equals_local_backend(tmp_path):
+    ray = __import__("pytest").importorskip("ray")
+    from vcep_mj.study import RayBackend
+
+    jobs_local = plan(["nature", "other", "vcep"], [0], [4], TINY, tmp_path / "local")
+    local, errors = run_study(tmp_path / "local", jobs_local, LocalBackend(workers=2), log=lambda *_: None)
+    assert not errors
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        jobs_ray = plan(["nature", "other", "vcep"], [0], [4], TINY, tmp_path / "ray")
+        remote, errors = run_study(tmp_path / "ray", jobs_ray, RayBackend(), log=lambda *_: None)
+    finally:
+        ray.shutdown()
+    assert not errors and set(remote) == set(local)
+    for job_id in local:
+        assert remote[job_id]["curve"] == local[job_id]["curve"], job_id
+        assert remote[job_id]["evals"] == local[job_id]["evals"], job_id

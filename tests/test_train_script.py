@@ -263,3 +263,26 @@ def test_evaluate_script_runs_checkpoint_and_baseline_and_records(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"junk")
     bad = subprocess.run(EVALUATE + [str(tmp_path / "junk.pt")], capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "corrupt" in bad.stderr
+
+
+def test_training_runs_without_gl_and_says_so_once(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "disable"}  # what vcep_mj chooses where libEGL is missing
+    args = [
+        "--out",
+        str(tmp_path),
+        "--name",
+        "nogl",
+        "--episodes",
+        "2",
+        "--eval-every",
+        "1",
+        "--video-every",
+        "0",
+        *TINY,
+    ]
+    r = subprocess.run(TRAIN + args, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (r.stdout + r.stderr).count("videos and MCAP camera frames are off") == 1
+    videos = tmp_path / "nogl" / "videos"
+    assert not list(videos.glob("*.mp4"))
+    assert len(list(videos.glob("*.mcap"))) == 2  # the MCAP needs no GL

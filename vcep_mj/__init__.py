@@ -3,10 +3,13 @@
 Importing the package registers the Gymnasium environment ``vcep_mj/PathPlanning-v0``.
 """
 
+import ctypes.util
 import os
 
-# Offscreen rendering by default (headless machines, CI); MuJoCo reads this when it is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
+# Offscreen rendering through EGL by default (headless machines, CI); MuJoCo reads this when it is
+# first imported. Without libEGL, rendering is disabled instead: `import mujoco` would fail outright.
+if "MUJOCO_GL" not in os.environ:
+    os.environ["MUJOCO_GL"] = "egl" if ctypes.util.find_library("EGL") else "disable"
 
 import gymnasium as gym  # noqa: E402
 
