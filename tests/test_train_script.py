@@ -128,7 +128,8 @@ def _episodes_logged(run: Path) -> int:
     return max(0, len(p.read_text().splitlines()) - 1) if p.exists() else 0
 
 
-def test_sigint_saves_checkpoint_and_resume_completes(tmp_path):
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_saves_checkpoint_and_resume_completes(tmp_path, signum, code):
     run = tmp_path / "sig"
     args = [
         "--out",
@@ -145,9 +146,9 @@ def test_sigint_saves_checkpoint_and_resume_completes(tmp_path):
     ]
     proc = _popen(args)
     _wait_for(lambda: _episodes_logged(run) >= 3)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert "--resume" in out + err
     done = _episodes_logged(run)
     assert 3 <= done < 40
@@ -286,3 +287,13 @@ def test_training_runs_without_gl_and_says_so_once(tmp_path):
     videos = tmp_path / "nogl" / "videos"
     assert not list(videos.glob("*.mp4"))
     assert len(list(videos.glob("*.mcap"))) == 2  # the MCAP needs no GL
+
+
+def test_resume_with_checkpoint_of_other_shapes_is_refused(tmp_path):
+    from vcep_mj.config import Config
+    from vcep_mj.ddpg import DDPG
+
+    assert _run(["--out", str(tmp_path), "--name", "s", "--episodes", "1", "--no-video", *TINY]).returncode == 0
+    DDPG(8, 2, Config(seed=0)).save(tmp_path / "s" / "checkpoints" / "last.pt")
+    r = _run(["--resume", str(tmp_path / "s")])
+    assert r.returncode == 2 and "observations of size 8, the env has 6" in r.stderr
