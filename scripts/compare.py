@@ -25,6 +25,7 @@ import csv
 import os
 import platform
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -178,6 +179,7 @@ def main() -> int:
     n_episodes = sum(j.last_episode - j.first_episode + 1 for j in jobs)
     print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
     backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)
+    already = len(load_done(out, jobs))
     t0 = time.perf_counter()
     if args.report_only:
         results, errors = run_study(out, [], backend)
@@ -219,9 +221,11 @@ def main() -> int:
         f"- Study: variants {', '.join(args.variants)}; budgets {', '.join(map(str, budgets))} episodes; "
         f"seeds {seeds[0]}..{seeds[-1]}; {len(jobs)} jobs, {n_episodes} training episodes "
         f"(prefix sharing: see `vcep_mj/study.py`).",
-        f"- Wall time: {wall / 60:.1f} min for this invocation ({len(job_walls)} jobs done, "
-        f"{sum(job_walls) / 60:.1f} min of worker time; per job {min(job_walls, default=0):.0f} to "
-        f"{max(job_walls, default=0):.0f} s).",
+        f"- Wall time: this invocation ran {len(results) - already} jobs in {wall / 60:.1f} min on "
+        f"{getattr(backend, 'workers', 'Ray')} workers; all {len(job_walls)} finished jobs took "
+        f"{sum(job_walls) / 60:.1f} min of worker time (per job {min(job_walls, default=0):.0f} to "
+        f"{max(job_walls, default=0):.0f} s), {sum(job_walls) / 60 / (os.cpu_count() or 1):.1f} min "
+        f"on this machine's {os.cpu_count()} cores at best.",
         f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
         "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
         "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
@@ -239,10 +243,13 @@ def main() -> int:
     (out / "results.md").write_text(report)
     print(report)
     if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        rel = os.path.relpath(out, args.report.parent)
-        args.report.write_text(report.replace("](", f"]({rel}/").replace(f"]({rel}/http", "](http"))
-        print(f"wrote {args.report}")
+        # The report and copies of its figures, side by side (studies/ is not under version control).
+        fig_dir = args.report.parent / (args.report.stem.lower() + "_figures")
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        for f in figs:
+            shutil.copyfile(f, fig_dir / f.name)
+        args.report.write_text(report.replace("](", f"]({fig_dir.name}/"))
+        print(f"wrote {args.report} and {fig_dir}")
     return 1 if errors else 0
 
 

@@ -71,7 +71,8 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     assert len(rows) == 3 * 2 * 2  # variants x budgets x (training layout, held-out layouts)
     assert {r["variant"] for r in rows} == {"nature", "other", "vcep"}
     report = (tmp_path / "R.md").read_text()
-    assert "Verdict" in report and "quick/reward_6.png" in report and "cores" in report
+    assert "Verdict" in report and "(r_figures/reward_6.png)" in report and "cores" in report
+    assert (tmp_path / "r_figures" / "capacity.png").stat().st_size > 0
     # Started again, the study does no work twice.
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
