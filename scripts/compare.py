@@ -7,7 +7,7 @@
     python scripts/compare.py --backend ray --address HEAD:6379
 
 Writes into the study folder (default `studies/default`, `studies/quick` with --quick): one figure
-per budget (reward per episode, smoothed, mean and 95% band over seeds), a capacity figure,
+per budget (reward per episode, smoothed, mean and 95% t-interval over seeds), a capacity figure,
 `results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
 CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
 machine, versions and the command. `--report docs/RESULTS.md` also writes the report there.
@@ -77,7 +77,7 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
             ax.fill_between(x, lo, hi, color=COLORS[v], alpha=0.2)
         ax.set_xlabel("training episode")
         ax.set_ylabel(f"episode reward (moving average of {window})")
-        ax.set_title(f"Training {b} episodes: mean and 95% confidence band over seeds")
+        ax.set_title(f"Training {b} episodes: mean and 95% t-interval over seeds")
         ax.legend()
         fig.tight_layout()
         path = out / f"reward_{b}.png"

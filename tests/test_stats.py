@@ -37,6 +37,7 @@ def test_mean_ci_and_smooth():
     curves = np.array([[0.0, 2.0], [2.0, 4.0]])
     mean, lo, hi = mean_ci(curves)
     np.testing.assert_allclose(mean, [1.0, 3.0])
-    np.testing.assert_allclose(hi - mean, 1.96 * np.sqrt(2) / np.sqrt(2))
+    # two seeds: t(1 dof) = 12.706, sample std sqrt(2), standard error 1
+    np.testing.assert_allclose(hi - mean, 12.706)
     assert np.all(lo < mean)
     np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])

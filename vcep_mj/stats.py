@@ -74,16 +74,27 @@ def probability_of_improvement(
     return _prob_improvement(x, y), float(np.quantile(values, alpha)), float(np.quantile(values, 1 - alpha))
 
 
-def mean_ci(curves: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean across seeds (rows) of learning curves and a normal-approximation band
-    (mean +- z * standard error; z = 1.96 at 95%)."""
+# Two-sided 95% quantiles of Student's t for 1..30 degrees of freedom (then the normal 1.96).
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+        2.045, 2.042)  # fmt: skip
+
+
+def t95(dof: int) -> float:
+    return _T95[dof - 1] if dof <= len(_T95) else 1.96
+
+
+def mean_ci(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean across seeds (rows) of learning curves and its 95% confidence band, mean +- t * standard
+    error with Student's t for n - 1 degrees of freedom (few seeds: a wide band, as it should be).
+    One seed: no band."""
     c = np.asarray(curves, dtype=np.float64)
-    z = {0.9: 1.645, 0.95: 1.96, 0.99: 2.576}.get(confidence)
-    if z is None:
-        raise ValueError(f"confidence must be 0.9, 0.95 or 0.99, got {confidence}")
     mean = c.mean(axis=0)
-    se = c.std(axis=0, ddof=1) / np.sqrt(c.shape[0]) if c.shape[0] > 1 else np.zeros_like(mean)
-    return mean, mean - z * se, mean + z * se
+    n = c.shape[0]
+    if n < 2:
+        return mean, mean.copy(), mean.copy()
+    half = t95(n - 1) * c.std(axis=0, ddof=1) / np.sqrt(n)
+    return mean, mean - half, mean + half
 
 
 def smooth(values: np.ndarray, window: int) -> np.ndarray:
