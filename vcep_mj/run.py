@@ -102,6 +102,7 @@ class Run:
         self.ckpt_dir = run_dir / "checkpoints"
         self.video_dir = run_dir / "videos"
         self.stop_signal: str | None = None
+        self._saved_episode = -1
         self.videos = cfg.video
         if self.videos:
             ok, reason = gl_available()
@@ -210,7 +211,8 @@ class Run:
         except Interrupted:
             bar.close()
             tb.close()
-            self._checkpoint(agent.episode)
+            if self._saved_episode != agent.episode:
+                self._checkpoint(agent.episode)
             self.log(
                 f"\n{self.stop_signal}: stopped after episode {agent.episode}; checkpoint saved. "
                 f"Resume with: python scripts/train.py --resume {self.dir}"
@@ -237,6 +239,7 @@ class Run:
         signal.signal(signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler)
 
     def _checkpoint(self, episode: int) -> None:
+        self._saved_episode = episode
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         self.agent.save(self.ckpt_dir / f"episode_{episode:06d}.pt")
         self.agent.save(self.ckpt_dir / "last.pt")
