@@ -15,6 +15,7 @@ import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports 
 # isort: split
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -48,12 +49,15 @@ def main(argv: list[str] | None = None) -> int:
         fail(str(err))
     except Interrupted:
         return 130 if run.stop_signal == "SIGINT" else 143
-    final = summary["final_eval"]
-    for layout, s in final.items():
+    baseline = json.loads((run.dir / "baseline.json").read_text()) if (run.dir / "baseline.json").exists() else {}
+    for layout, s in summary["final_eval"].items():
         print(
             f"final evaluation on {layout}: success {s['success_rate']:.2f}, collisions {s['collisions']:.1f}, "
             f"SPL {s['spl']:.2f}, return {s['return']:.1f}"
         )
+        if layout in baseline:
+            b = baseline[layout]
+            print(f"  scripted baseline there: success {b['success_rate']:.2f}, collisions {b['collisions']:.1f}")
     print(f"{summary['env_steps_per_s']:.0f} env steps/s; results in {run.dir}")
     return 0
 

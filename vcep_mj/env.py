@@ -188,6 +188,7 @@ class PathPlanningEnv(gym.Env):
         self._base_spec = _load_spec(self.model_path)
         base_model = _compile(self._base_spec, self.model_path)
         _require_names(base_model, self.model_path)
+        self._default_model = base_model  # kept: the default layout never needs a recompile
         self.default_layout = _layout_from_model(base_model)
         self.arena_half_m = float(base_model.geom("floor").size[0])
         self.arena_diagonal_m = 2.0 * math.sqrt(2.0) * self.arena_half_m
@@ -241,7 +242,7 @@ class PathPlanningEnv(gym.Env):
         # Obstacles are new geoms of a freshly compiled model, never moved geoms of an old one: moving
         # a compiled geom leaves stale bounding volumes and the robot drives through the box.
         if boxes == self.default_layout.boxes:
-            spec = self._base_spec
+            model = self._default_model
         else:
             spec = self._base_spec.copy()
             for geom in list(spec.worldbody.geoms):
@@ -256,7 +257,7 @@ class PathPlanningEnv(gym.Env):
                     pos=[b.x, b.y, OBSTACLE_HEIGHT_M / 2],
                     default=obstacle_class,
                 )
-        model = _compile(spec, self.model_path)
+            model = _compile(spec, self.model_path)
         data = mujoco.MjData(model)
         self._set_ray_angles(model)
         self.model, self.data, self._built_boxes = model, data, boxes
