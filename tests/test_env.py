@@ -106,10 +106,12 @@ def test_positive_action_turns_left():
 def _drive_into_wall(collision):
     env = PathPlanningEnv(collision=collision)
     layout = {"boxes": [[1.0, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
-    env.reset(options={"layout": layout})
+    _, info = env.reset(options={"layout": layout})
     for t in range(100):
+        before = info["goal_distance_m"]
         obs, reward, terminated, truncated, info = env.step(np.array([0.0]))
         if info["collided"]:
+            info["distance_before_m"] = before
             return env, t, obs, reward, terminated, info
     raise AssertionError("the robot never collided with the wall ahead")
 
@@ -120,9 +122,25 @@ def test_collision_respawns_robot_and_episode_goes_on():
     assert info["position"] == pytest.approx((0.0, 0.0), abs=1e-6)
     assert info["collisions"] == 1
     assert info["reward_terms"]["collision"] == -env.weights.collision_penalty
-    assert info["reward_terms"]["progress"] == 0.0
+    # The jump back to the start counts in the progress term (here the goal is behind the start).
+    expected = env.weights.progress * (info["distance_before_m"] - info["goal_distance_m"])
+    assert info["reward_terms"]["progress"] == pytest.approx(expected) and abs(expected) > 2.0
     # 1.0 - 0.1 (face) - 0.12 (mast) - d_min = 0.68 m at 0.05 m per step: about 14 steps
     assert 10 <= t <= 16
+
+
+def test_progress_terms_of_an_episode_telescope_so_crashing_cannot_pay():
+    env = PathPlanningEnv(collision="respawn")
+    layout = {"boxes": [[1.0, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [2.0, 0.0]}
+    _, info = env.reset(options={"layout": layout})
+    d0 = info["goal_distance_m"]
+    progress, collisions = 0.0, 0
+    for _ in range(60):  # straight into the wall, again and again
+        _, _, _, _, info = env.step(np.array([0.0]))
+        progress += info["reward_terms"]["progress"]
+        collisions += info["collided"]
+    assert collisions >= 3
+    assert progress == pytest.approx(env.weights.progress * (d0 - info["goal_distance_m"]), abs=1e-9)
 
 
 def test_collision_terminates_when_configured():

@@ -75,8 +75,12 @@ class PathPlanningEnv(gym.Env):
 
     ## Rewards
     `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
-    with `d` the goal distance in metres. On a respawn the progress term of that step is 0 (the jump
-    back to the start is not counted as lost progress). Each term is in `info["reward_terms"]`.
+    with `d` the goal distance in metres. On a respawn, `d` is the distance after the jump back to the
+    start, so the progress term charges the progress lost: over an episode the progress terms sum to
+    `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999), and driving toward the
+    goal, crashing and driving again cannot earn more than reaching it. (An earlier draft that
+    zeroed this term on a respawn was exploited exactly that way.) Each term is in
+    `info["reward_terms"]`.
 
     ## Starting State
     The robot stands at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
@@ -359,6 +363,14 @@ class PathPlanningEnv(gym.Env):
         distance = self._goal_distance()
         reached = distance < self.goal_radius
         collided = (not reached) and (bool(ranges.min() < self.d_min) or self._touching_solid())
+        terminated = reached
+        if collided:
+            self._collisions += 1
+            if self.collision == "respawn":
+                self._place_robot()
+                distance = self._goal_distance()  # the progress term below charges the jump back
+            else:
+                terminated = True
         w = self.weights
         terms = {
             "progress": w.progress * (self._prev_distance - distance),
@@ -366,15 +378,6 @@ class PathPlanningEnv(gym.Env):
             "collision": -w.collision_penalty if collided else 0.0,
             "step": -w.step_cost,
         }
-        terminated = reached
-        if collided:
-            self._collisions += 1
-            if self.collision == "respawn":
-                terms["progress"] = 0.0
-                self._place_robot()
-                distance = self._goal_distance()
-            else:
-                terminated = True
         self._prev_distance = distance
         obs, ranges = self._observe()
         info = self._info(ranges, collided)
