@@ -102,11 +102,43 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
     return paths
 
 
-def tables(data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int):
+def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
+    """The scripted baseline (the paper's rules) under the same evaluation protocol, per seed."""
+    from vcep_mj.baseline import ScriptedPolicy
+    from vcep_mj.config import Config
+    from vcep_mj.training import evaluate, make_env
+
+    cfg = Config.from_dict({**Config().to_dict(), **overrides})
+    envs = {layout: make_env(cfg, layout=layout) for layout in cfg.eval_layouts}
+    out = []
+    for seed in seeds:
+        policy = ScriptedPolicy()
+        out.append(
+            {
+                "seed": seed,
+                **{
+                    lay: evaluate(e, policy, cfg.eval_episodes, seed, reset_policy=policy.reset)
+                    for lay, e in envs.items()
+                },
+            }
+        )
+    return out
+
+
+def tables(
+    data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int, baseline: list[dict]
+):
     """Rows for the CSV and Markdown lines for one set of layouts."""
     rows, lines = [], []
     head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | P(vcep > this), return |"
     lines += [head, "|" + "---|" * (len(METRICS) + 4)]
+    cells, row = [], {"variant": "scripted_baseline", "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
+    for metric in METRICS:
+        est, lo, hi = stratified_bootstrap_ci(score_matrix(baseline, layouts, metric), iqm, reps=reps)
+        row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+        cells.append(fmt_ci(est, lo, hi))
+    lines.append(f"| scripted baseline | (none) | {len(baseline)} | " + " | ".join(cells) + " | |")
+    rows.append(row)
     for b in budgets:
         vcep_return = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return") if "vcep" in variants else None
         for v in variants:
@@ -194,8 +226,9 @@ def main() -> int:
     data = assemble(results, args.variants, seeds, budgets)
     figs = figures(data, args.variants, budgets, out)
     held_out = tuple(lay for lay in EVAL_LAYOUTS if lay.startswith("heldout_"))
-    rows_train, md_train = tables(data, args.variants, budgets, ("default",), args.bootstrap_reps)
-    rows_held, md_held = tables(data, args.variants, budgets, held_out, args.bootstrap_reps)
+    baseline = baseline_evals(seeds, overrides)
+    rows_train, md_train = tables(data, args.variants, budgets, ("default",), args.bootstrap_reps, baseline)
+    rows_held, md_held = tables(data, args.variants, budgets, held_out, args.bootstrap_reps, baseline)
     with open(out / "results.csv", "w", newline="") as f:
         fields = sorted(
             {k for r in rows_train + rows_held for k in r}, key=lambda k: (k not in ("variant", "budget"), k)
@@ -229,7 +262,9 @@ def main() -> int:
         f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
         "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
         "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
-        "the probability that a vcep seed beats a seed of that variant on evaluation return.",
+        "the probability that a vcep seed beats a seed of that variant on evaluation return. The "
+        "scripted baseline (the paper's section II rules plus turning to the goal) runs the same "
+        "evaluation episodes.",
         "",
     ]
     if errors:

@@ -68,8 +68,8 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
         assert (out / name).stat().st_size > 0, name
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 3 * 2 * 2  # variants x budgets x (training layout, held-out layouts)
-    assert {r["variant"] for r in rows} == {"nature", "other", "vcep"}
+    assert len(rows) == (3 * 2 + 1) * 2  # (variants x budgets + baseline) x (training, held-out layouts)
+    assert {r["variant"] for r in rows} == {"nature", "other", "vcep", "scripted_baseline"}
     report = (tmp_path / "R.md").read_text()
     assert "Verdict" in report and "(r_figures/reward_6.png)" in report and "cores" in report
     assert (tmp_path / "r_figures" / "capacity.png").stat().st_size > 0
