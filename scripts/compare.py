@@ -211,11 +211,11 @@ def main() -> int:
     n_episodes = sum(j.last_episode - j.first_episode + 1 for j in jobs)
     print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
     backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)
-    already = len(load_done(out, jobs))
+    already = len(load_done(out, jobs, log=lambda *_: None))
     t0 = time.perf_counter()
     if args.report_only:
         results, errors = run_study(out, [], backend)
-        results.update(load_done(out, jobs))
+        results.update(load_done(out, jobs, log=lambda *_: None))
         missing = [j.job_id for j in jobs if j.job_id not in results]
         if missing:
             errors = {job_id: "not run yet (--report-only)" for job_id in missing}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -95,3 +96,16 @@ def test_ray_backend_equals_local_backend(tmp_path):
     for job_id in local:
         assert remote[job_id]["curve"] == local[job_id]["curve"], job_id
         assert remote[job_id]["evals"] == local[job_id]["evals"], job_id
+
+
+def test_results_of_other_code_are_not_reused(tmp_path):
+    jobs = plan(["vcep"], [0], [2], TINY, tmp_path)
+    results, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None)
+    path = tmp_path / "jobs" / "vcep_seed0.json"
+    stale = json.loads(path.read_text())
+    stale["code"] = "0000000000000000"
+    path.write_text(json.dumps(stale))
+    messages = []
+    again, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=messages.append)
+    assert any("result from other code" in m for m in messages)
+    assert json.loads(path.read_text())["code"] == results["vcep_seed0"]["code"]

@@ -33,6 +33,32 @@ import numpy as np
 from vcep_mj.config import Config
 
 PAPER_BUDGETS = (100, 500, 1000, 1500, 2000)
+# The files whose contents decide a job's numbers; a finished job is reused only under the same ones.
+_CODE_FILES = (
+    "env.py",
+    "layouts.py",
+    "baseline.py",
+    "buffer.py",
+    "nets.py",
+    "ddpg.py",
+    "training.py",
+    "config.py",
+    "study.py",
+)
+
+
+def code_fingerprint() -> str:
+    """SHA-256 over the training code and the MJCF models (stored with every job result)."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in [root / name for name in _CODE_FILES] + sorted((root.parent / "models").glob("*.xml")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
 EVAL_LAYOUTS = ("default", "heldout_cluttered", "heldout_mirror")
 
 
@@ -158,6 +184,7 @@ def run_job(job_dict: dict, study_dir: str) -> dict:
             }
     return {
         "job": dataclasses.asdict(job),
+        "code": code_fingerprint(),
         "curve": curve,
         "evals": evals,
         "wall_s": time.perf_counter() - t0,
@@ -250,14 +277,34 @@ class RayBackend:
                 on_done(job_id, None, f"{type(err).__name__}: {err}")
 
 
-def load_done(study_dir: Path, jobs: list[Job]) -> dict[str, dict]:
-    """Results of the jobs that have finished (their JSON files exist)."""
+def _definition(job: dict) -> dict:
+    """What decides a job's numbers (not where its start checkpoint happens to be stored)."""
+    return {k: v for k, v in job.items() if k != "start_checkpoint"}
+
+
+def _definition(job: dict) -> dict:
+    """What decides a job's numbers (not where its start checkpoint happens to be stored)."""
+    return {k: v for k, v in job.items() if k != "start_checkpoint"}
+
+
+def load_done(study_dir: Path, jobs: list[Job], log: Callable[[str], None] = print) -> dict[str, dict]:
+    """Results of the jobs that have finished under the current code and the same job definition;
+    a result from other code or another definition is reported and not used."""
     job_dir = Path(study_dir) / "jobs"
-    return {
-        j.job_id: json.loads((job_dir / f"{j.job_id}.json").read_text())
-        for j in jobs
-        if (job_dir / f"{j.job_id}.json").exists()
-    }
+    code = code_fingerprint()
+    done = {}
+    for job in jobs:
+        path = job_dir / f"{job.job_id}.json"
+        if not path.exists():
+            continue
+        result = json.loads(path.read_text())
+        if result.get("code") != code:
+            log(f"{job.job_id}: result from other code ({result.get('code')} != {code}); it will be run again")
+        elif _definition(result["job"]) != _definition(dataclasses.asdict(job)):
+            log(f"{job.job_id}: result of another job definition (other overrides?); it will be run again")
+        else:
+            done[job.job_id] = result
+    return done
 
 
 def run_study(
@@ -269,15 +316,9 @@ def run_study(
     """Run the jobs not already done; returns (results by job id, errors by job id)."""
     job_dir = Path(study_dir) / "jobs"
     job_dir.mkdir(parents=True, exist_ok=True)
-    results: dict[str, dict] = {}
+    results: dict[str, dict] = load_done(study_dir, jobs, log)
     errors: dict[str, str] = {}
-    todo = []
-    for job in jobs:
-        path = job_dir / f"{job.job_id}.json"
-        if path.exists():
-            results[job.job_id] = json.loads(path.read_text())
-        else:
-            todo.append(job)
+    todo = [job for job in jobs if job.job_id not in results]
     if results:
         log(f"{len(results)} jobs already done, {len(todo)} to run")
     t0 = time.perf_counter()
