@@ -38,6 +38,10 @@ _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
 _POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
 _COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
+_PRIMITIVES = {
+    "type": "array",
+    "items": {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}},
+}
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.FrameTransform": {
@@ -79,14 +83,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                         "frame_id": {"type": "string"},
                         "id": {"type": "string"},
                         "frame_locked": {"type": "boolean"},
-                        "cubes": {
-                            "type": "array",
-                            "items": {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}},
-                        },
-                        "cylinders": {
-                            "type": "array",
-                            "items": {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}},
-                        },
+                        "cubes": _PRIMITIVES,
+                        "cylinders": _PRIMITIVES,
                     },
                 },
             },

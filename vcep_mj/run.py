@@ -28,7 +28,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from vcep_mj.baseline import ScriptedPolicy
@@ -302,12 +301,3 @@ def _make_writable(run_dir: Path) -> None:
         probe.unlink()
     except OSError as err:
         raise UsageError(f"cannot write to run folder {str(run_dir)!r}: {err.strerror or err}") from None
-
-
-def read_metrics(run_dir: Path) -> list[dict[str, str]]:
-    with open(Path(run_dir) / "metrics.csv") as f:
-        return list(csv.DictReader(f))
-
-
-def eval_mean(rows: list[dict[str, Any]], key: str) -> float:
-    return float(np.mean([float(r[key]) for r in rows]))
