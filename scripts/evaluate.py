@@ -65,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--layout", default="default", help="layout to evaluate on (default: default)")
     p.add_argument("--episodes", type=int, default=10, help="deterministic episodes (default: 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' start poses (default: 0)")
+    p.add_argument("--max-episode-steps", type=int, default=None, help="time limit (default: the run's)")
     p.add_argument("--record-episode", type=int, default=0, help="episode to record as mp4 + MCAP (-1: none)")
     p.add_argument("--out", type=Path, default=None, help="output folder")
     args = p.parse_args(argv)
@@ -85,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             agent, cfg = None, Config()
             out = args.out or Path("runs") / "baseline_evaluation"
-        cfg = Config.from_dict({**cfg.to_dict(), "layout": args.layout})
+        limit = {"max_episode_steps": args.max_episode_steps} if args.max_episode_steps is not None else {}
+        cfg = Config.from_dict({**cfg.to_dict(), "layout": args.layout, **limit})
         out.mkdir(parents=True, exist_ok=True)
     except ValueError as err:
         fail(str(err))
