@@ -120,16 +120,26 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=500)
     p.add_argument("--episodes", type=int, default=Config().episodes, help="episodes of the recording-cost runs")
     p.add_argument("--eval-every", type=int, default=Config().eval_every)
+    p.add_argument("--rounds", type=int, default=3, help="alternating rounds of ours and SB3 (this VM is noisy)")
     p.add_argument("--skip-sb3", action="store_true")
+    p.add_argument("--skip-recording", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}")
-    ours_sps = ours(args.steps, args.warmup)
-    print(f"vcep-mj DDPG:  {ours_sps:8.0f} env steps/s")
-    if not args.skip_sb3:
-        sb3_sps = sb3(args.steps, args.warmup)
-        print(f"SB3 DDPG:      {sb3_sps:8.0f} env steps/s")
-        print(f"ratio:         {ours_sps / sb3_sps:8.2f} x")
+    ratios = []
+    for r in range(1, args.rounds + 1):
+        ours_sps = ours(args.steps, args.warmup)
+        line = f"round {r}: vcep-mj DDPG {ours_sps:6.0f} env steps/s"
+        if not args.skip_sb3:
+            sb3_sps = sb3(args.steps, args.warmup)
+            ratios.append(ours_sps / sb3_sps)
+            line += f", SB3 DDPG {sb3_sps:6.0f} env steps/s, ratio {ratios[-1]:.2f} x"
+        print(line, flush=True)
+    if ratios:
+        spread = f"min {min(ratios):.2f}, max {max(ratios):.2f}"
+        print(f"ratio over {len(ratios)} rounds: median {np.median(ratios):.2f} x ({spread})")
+    if args.skip_recording:
+        return
     off, on = recording_cost(args.episodes, args.eval_every)
     print(
         f"{args.episodes} episodes, evaluation every {args.eval_every}: {off:.1f} s without recordings, "

@@ -60,3 +60,13 @@ def test_agent_in_a_stack_equals_agent_alone():
     # Same weights, same maths; MKL may block a batched matmul differently for K = 1 and K = 3, so
     # outputs agree to float rounding, not always bit for bit.
     torch.testing.assert_close(alone(x)[0], stack(xs)[1], rtol=1e-6, atol=1e-6)
+
+
+def test_numpy_forward_matches_torch_forward():
+    for tanh in (False, True):
+        net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in (1, 2)], tanh_output=tanh)
+        x = torch.randn(2, 5, 6, generator=torch.Generator().manual_seed(3))
+        out = net.forward_numpy(x.numpy().copy())
+        torch.testing.assert_close(torch.from_numpy(out), net(x), rtol=1e-5, atol=1e-6)
+        net.flat.add_(0.1)  # the NumPy views follow in-place changes of the parameters
+        torch.testing.assert_close(torch.from_numpy(net.forward_numpy(x.numpy().copy())), net(x), rtol=1e-5, atol=1e-6)

@@ -194,6 +194,7 @@ class ReplayBuffer:
             "next_obs": slice(o + a + 1, 2 * o + a + 1),
             "terminated": slice(2 * o + a + 1, 2 * o + a + 2),
         }
+        self._widths = [c.stop - c.start for c in self._cols.values()]
         self.row_width = 2 * o + a + 2
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self._chunks: dict[int, np.ndarray] = {}  # chunk number -> (chunk_rows, row_width)
@@ -279,6 +280,11 @@ class ReplayBuffer:
     # -- sample
     def sample(self, batch_size: int) -> Batch:
         """Uniform sample of live transitions (with replacement)."""
+        return self.split_rows(torch.from_numpy(self.sample_rows(batch_size)))
+
+    def sample_rows(self, batch_size: int) -> np.ndarray:
+        """The same sample as packed rows, `(batch_size, row_width)`: obs, action, reward, next_obs,
+        terminated side by side (`split_rows` unpacks them; K agents' rows stack into one batch)."""
         if int(batch_size) != batch_size or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         if batch_size > len(self):
@@ -288,7 +294,11 @@ class ReplayBuffer:
         index = self._lo + (self.rng.random(batch_size) * len(self)).astype(np.int64)
         # Sorted, so that each chunk's rows are gathered in one call; a minibatch's order is immaterial.
         index.sort()
-        return self._batch(self._gather(index))
+        return self._gather(index)
+
+    def split_rows(self, rows: torch.Tensor) -> Batch:
+        """Views of packed rows `(..., row_width)` as a Batch of `(..., width)` tensors."""
+        return Batch(*rows.split(self._widths, dim=-1))
 
     def _gather(self, index: np.ndarray) -> np.ndarray:
         """Rows of sorted logical indices: each chunk's draws are one contiguous run of `index`."""
@@ -302,10 +312,6 @@ class ReplayBuffer:
             if end > start:
                 np.take(self._chunks[number], offsets[start:end], axis=0, out=out[start:end])
         return out
-
-    def _batch(self, rows: np.ndarray) -> Batch:
-        widths = [s.stop - s.start for s in self._cols.values()]
-        return Batch(*torch.from_numpy(rows).split(widths, dim=1))
 
     def live_rows(self) -> np.ndarray:
         """All live transitions, oldest first, as one (len, row_width) array (a copy)."""

@@ -43,7 +43,7 @@ def ddpg_update(
     with torch.no_grad():
         next_q = critic_target(torch.cat([batch.next_obs, actor_target(batch.next_obs)], dim=2))
         # Bootstrap unless the episode really ended: a time-limit truncation is not an end.
-        y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
+        y = torch.addcmul(batch.rewards, next_q, batch.terminated.neg().add_(1.0), value=gamma)
         q, acts = critic.forward(torch.cat([batch.obs, batch.actions], dim=2))
         td = q - y
         critic_grad, _ = critic.backward(acts, (2.0 / n) * td)
@@ -126,7 +126,8 @@ class DDPG:
         action is uniform random). Deterministic evaluation uses `explore=False`."""
         if explore and self.env_steps < self.cfg.learning_starts:
             return self.rng.uniform(-1.0, 1.0, size=self.action_dim).astype(np.float32)
-        action = self.actor(torch.as_tensor(obs, dtype=torch.float32).view(1, 1, -1)).view(-1).numpy()
+        x = np.asarray(obs, dtype=np.float32).reshape(1, 1, self.obs_dim)
+        action = self.actor.forward_numpy(x).reshape(self.action_dim)
         if explore:
             if self.cfg.noise == "gaussian":
                 noise = self.noise_scale * self.rng.standard_normal(self.action_dim)
@@ -149,13 +150,16 @@ class DDPG:
         if self.env_steps < self.cfg.learning_starts or len(self.buffer) < self.batch_size:
             return False
         for _ in range(self.cfg.gradient_steps):
-            self.update(self.buffer.sample(self.batch_size))
+            rows = torch.from_numpy(self.buffer.sample_rows(self.batch_size)).unsqueeze(0)
+            self._update_stacked(self.buffer.split_rows(rows))
         return True
 
     # ------------------------------------------------------------------------------ learning
     def update(self, batch: Batch) -> None:
         """One DDPG step on a `(B, ...)` batch (see `ddpg_update`)."""
-        stacked = Batch(*(t.unsqueeze(0) for t in batch))
+        self._update_stacked(Batch(*(t.unsqueeze(0) for t in batch)))
+
+    def _update_stacked(self, stacked: Batch) -> None:
         self._last_update = ddpg_update(
             self.actor,
             self.critic,

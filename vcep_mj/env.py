@@ -331,8 +331,8 @@ class PathPlanningEnv(gym.Env):
         self._place_robot()
         self._collisions = 0
         self._prev_distance = self._goal_distance()
-        obs, ranges = self._observe()
-        return obs, self._info(ranges, collided=False)
+        obs, ranges, distance = self._observe()
+        return obs, self._info(ranges, distance, collided=False)
 
     def _jitter_start(self, layout: Layout) -> Layout:
         """The start pose moved uniformly by up to start_noise_m in x and y and start_noise_yaw in
@@ -368,6 +368,7 @@ class PathPlanningEnv(gym.Env):
             self._collisions += 1
             if self.collision == "respawn":
                 self._place_robot()
+                ranges = self._read_ranges()  # the sensors of the new pose
                 distance = self._goal_distance()  # the progress term below charges the jump back
             else:
                 terminated = True
@@ -379,8 +380,8 @@ class PathPlanningEnv(gym.Env):
             "step": -w.step_cost,
         }
         self._prev_distance = distance
-        obs, ranges = self._observe()
-        info = self._info(ranges, collided)
+        obs, ranges, distance = self._observe(ranges)
+        info = self._info(ranges, distance, collided)
         info["reward_terms"] = terms
         info["is_success"] = reached
         return obs, float(sum(terms.values())), terminated, False, info
@@ -455,9 +456,11 @@ class PathPlanningEnv(gym.Env):
         p = self.data.xpos[self._robot_body]
         return math.hypot(self.layout.goal[0] - p[0], self.layout.goal[1] - p[1])
 
-    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
+    def _observe(self, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+        """Observation, the clipped ranges (read unless given) and the goal distance (m)."""
         assert self.data is not None
-        ranges = self._read_ranges()
+        if ranges is None:
+            ranges = self._read_ranges()
         p = self.data.xpos[self._robot_body]
         rot = self.data.xmat[self._robot_body].reshape(3, 3)
         dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
@@ -471,9 +474,9 @@ class PathPlanningEnv(gym.Env):
         obs[3] = min(distance / self.arena_diagonal_m, 1.0)
         obs[4] = math.sin(bearing)
         obs[5] = math.cos(bearing)
-        return obs, ranges
+        return obs, ranges, distance
 
-    def _info(self, ranges: np.ndarray, collided: bool) -> dict[str, Any]:
+    def _info(self, ranges: np.ndarray, distance: float, collided: bool) -> dict[str, Any]:
         assert self.data is not None
         p = self.data.xpos[self._robot_body]
         rot = self.data.xmat[self._robot_body]
@@ -481,7 +484,7 @@ class PathPlanningEnv(gym.Env):
             "collided": collided,
             "collisions": self._collisions,
             "ranges_m": ranges.copy(),
-            "goal_distance_m": self._goal_distance(),
+            "goal_distance_m": distance,
             "position": (float(p[0]), float(p[1])),
             "yaw": math.atan2(rot[3], rot[0]),
             "layout": self.layout.name,

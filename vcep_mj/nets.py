@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 
@@ -29,6 +30,7 @@ class StackedMLP:
         if len(sizes) < 2 or any(s < 1 for s in sizes):
             raise ValueError(f"layer sizes must be two or more positive integers, got {sizes}")
         self.sizes, self.k, self.tanh_output = list(sizes), len(generators), tanh_output
+        self.n_layers = len(sizes) - 1
         blocks: list[list[torch.Tensor]] = [[] for _ in range(2 * (len(sizes) - 1))]
         for g in generators:
             for j, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
@@ -37,9 +39,17 @@ class StackedMLP:
                 blocks[2 * j + 1].append(torch.empty(1, fan_out).uniform_(-bound, bound, generator=g))
         # All parameters live in one flat tensor (so Adam and the soft update are a few ops on one
         # tensor); `params` are contiguous views into it: W0, b0, W1, b1, ...
-        self.flat = torch.cat([torch.stack(b).reshape(-1) for b in blocks])
+        self._set_flat(torch.cat([torch.stack(b).reshape(-1) for b in blocks]))
+
+    def _set_flat(self, flat: torch.Tensor) -> None:
+        self.flat = flat
         self._grad: torch.Tensor | None = None
-        self.params = self._views(self.flat)
+        self.params = self._views(flat)
+        # Made once, not per call: transposed weights (a view op costs ~1.5 us, a forward uses three)
+        # and NumPy views of the same memory for `forward_numpy`.
+        self._weights_t = [w.transpose(1, 2) for w in self.params[0::2]]
+        self._numpy = [p.numpy() for p in self.params]
+        self._numpy_t = [w.transpose(0, 2, 1) for w in self._numpy[0::2]]
 
     def _views(self, flat: torch.Tensor) -> list[torch.Tensor]:
         views, offset = [], 0
@@ -50,23 +60,31 @@ class StackedMLP:
                 offset += n
         return views
 
-    @property
-    def n_layers(self) -> int:
-        return len(self.params) // 2
-
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Output `(K, B, out)` and the activations the backward pass needs."""
         acts = [x]
         for j in range(self.n_layers):
-            w, b = self.params[2 * j], self.params[2 * j + 1]
-            x = torch.baddbmm(b, x, w.transpose(1, 2))
+            x = torch.baddbmm(self.params[2 * j + 1], x, self._weights_t[j])
             if j < self.n_layers - 1:
                 x = x.clamp_(min=0.0)  # ReLU
             acts.append(x)
         if self.tanh_output:
-            x = x.tanh()
+            x = x.tanh_()
             acts[-1] = x
         return x, acts
+
+    def forward_numpy(self, x: np.ndarray) -> np.ndarray:
+        """The same forward pass in NumPy on the same memory, `(K, B, in)` float32 -> `(K, B, out)`,
+        for acting: on one observation a torch call costs more than its arithmetic. Agrees with
+        `forward` to float rounding (tested)."""
+        for j in range(self.n_layers):
+            x = np.matmul(x, self._numpy_t[j])
+            x += self._numpy[2 * j + 1]
+            if j < self.n_layers - 1:
+                np.maximum(x, 0.0, out=x)
+        if self.tanh_output:
+            np.tanh(x, out=x)
+        return x
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return self.forward(x)[0]
@@ -79,7 +97,7 @@ class StackedMLP:
         `input_grad` also for the input. `param_grad=False` skips the parameter gradients."""
         g = grad_out
         if self.tanh_output:
-            g = g * (1.0 - acts[-1] * acts[-1])
+            g = torch.ops.aten.tanh_backward(g, acts[-1])  # g * (1 - tanh^2)
         if param_grad and self._grad is None:
             self._grad = torch.empty_like(self.flat)
             self._grad_views = self._views(self._grad)
@@ -89,7 +107,8 @@ class StackedMLP:
                 torch.bmm(g.transpose(1, 2), acts[j], out=self._grad_views[2 * j])
                 torch.sum(g, dim=1, keepdim=True, out=self._grad_views[2 * j + 1])
             if j > 0:
-                g = torch.bmm(g, self.params[2 * j]) * (acts[j] > 0)  # through the ReLU of layer j - 1
+                # Through the ReLU of layer j - 1: g * (acts[j] > 0), in one op.
+                g = torch.ops.aten.threshold_backward(torch.bmm(g, self.params[2 * j]), acts[j], 0.0)
             elif input_grad:
                 grad_in = torch.bmm(g, self.params[0])
         return (self._grad if param_grad else None), grad_in
@@ -100,9 +119,8 @@ class StackedMLP:
     def copy(self) -> StackedMLP:
         other = object.__new__(StackedMLP)
         other.sizes, other.k, other.tanh_output = list(self.sizes), self.k, self.tanh_output
-        other._grad = None
-        other.flat = self.flat.clone()
-        other.params = other._views(other.flat)
+        other.n_layers = self.n_layers
+        other._set_flat(self.flat.clone())
         return other
 
     def soft_update_from(self, online: StackedMLP, tau: float) -> None:
@@ -118,23 +136,30 @@ class StackedMLP:
 
 class Adam:
     """Adam (Kingma and Ba 2015) on one flat parameter tensor; matches `torch.optim.Adam` (no
-    weight decay, no amsgrad)."""
+    weight decay, no amsgrad), whose fused CPU kernel does the arithmetic in one call:
+
+        m <- beta1 m + (1 - beta1) g,   v <- beta2 v + (1 - beta2) g^2,   t <- t + 1
+        param <- param - lr * (m / (1 - beta1^t)) / (sqrt(v / (1 - beta2^t)) + eps)
+    """
 
     def __init__(self, param: torch.Tensor, lr: float, betas=(0.9, 0.999), eps: float = 1e-8) -> None:
         self.lr, self.beta1, self.beta2, self.eps = lr, betas[0], betas[1], eps
         self.m = torch.zeros_like(param)
         self.v = torch.zeros_like(param)
-        self.t = 0
+        self._step = torch.zeros((), dtype=torch.float32)  # the fused kernel reads t from a tensor
+
+    @property
+    def t(self) -> int:
+        return int(self._step)
 
     def step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
-        """param -= lr * m_hat / (sqrt(v_hat) + eps), in place."""
-        self.t += 1
-        self.m.lerp_(grad, 1.0 - self.beta1)
-        self.v.mul_(self.beta2).addcmul_(grad, grad, value=1.0 - self.beta2)
-        bias1 = 1.0 - self.beta1**self.t
-        bias2 = 1.0 - self.beta2**self.t
-        denom = self.v.sqrt().div_(math.sqrt(bias2)).add_(self.eps)
-        param.addcdiv_(self.m, denom, value=-self.lr / bias1)
+        """One Adam step on `param`, in place."""
+        self._step += 1
+        torch._fused_adam_(
+            [param], [grad], [self.m], [self.v], [], [self._step],
+            lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
+            amsgrad=False, maximize=False,
+        )  # fmt: skip
 
     def state_dict(self) -> dict:
         return {"m": self.m.clone(), "v": self.v.clone(), "t": self.t}
@@ -143,4 +168,5 @@ class Adam:
         m, v = state["m"], state["v"]
         if not isinstance(m, torch.Tensor) or m.shape != self.m.shape or v.shape != self.v.shape:
             raise ValueError("optimiser state does not fit the network")
-        self.m, self.v, self.t = m.clone(), v.clone(), int(state["t"])
+        self.m, self.v = m.clone(), v.clone()
+        self._step = torch.tensor(float(int(state["t"])), dtype=torch.float32)
