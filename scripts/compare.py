@@ -191,6 +191,9 @@ def main() -> int:
     p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
     p.add_argument("--quick", action="store_true", help="two seeds, budgets 6 and 12, short episodes, C0 = 200")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+    p.add_argument(
+        "--group-size", type=int, default=10, help="seeds trained in lockstep in one worker process (default: 10)"
+    )
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="Ray head address (with --backend ray)")
     p.add_argument("--bootstrap-reps", type=int, default=2000)
@@ -220,7 +223,7 @@ def main() -> int:
         if missing:
             errors = {job_id: "not run yet (--report-only)" for job_id in missing}
     else:
-        results, errors = run_study(out, jobs, backend)
+        results, errors = run_study(out, jobs, backend, group_size=args.group_size)
     wall = time.perf_counter() - t0
 
     data = assemble(results, args.variants, seeds, budgets)
@@ -241,7 +244,8 @@ def main() -> int:
     import mujoco
     import torch
 
-    job_walls = [r["wall_s"] for r in results.values()]
+    # A group's jobs ran together in one process: count each group's wall time once.
+    group_walls = list({tuple(r.get("group", [k])): r["wall_s"] for k, r in results.items()}.values())
     command = "python scripts/compare.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     lines = [
         "# The paper's comparison, with seeds and confidence intervals",
@@ -255,10 +259,10 @@ def main() -> int:
         f"seeds {seeds[0]}..{seeds[-1]}; {len(jobs)} jobs, {n_episodes} training episodes "
         f"(prefix sharing: see `vcep_mj/study.py`).",
         f"- Wall time: this invocation ran {len(results) - already} jobs in {wall / 60:.1f} min on "
-        f"{getattr(backend, 'workers', 'Ray')} workers; all {len(job_walls)} finished jobs took "
-        f"{sum(job_walls) / 60:.1f} min of worker time (per job {min(job_walls, default=0):.0f} to "
-        f"{max(job_walls, default=0):.0f} s), {sum(job_walls) / 60 / (os.cpu_count() or 1):.1f} min "
-        f"on this machine's {os.cpu_count()} cores at best.",
+        f"{getattr(backend, 'workers', 'Ray')} workers, up to {args.group_size} seeds in lockstep per worker; "
+        f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
+        f"of worker time (per group {min(group_walls, default=0):.0f} to {max(group_walls, default=0):.0f} s), "
+        f"{sum(group_walls) / 60 / (os.cpu_count() or 1):.1f} min on this machine's {os.cpu_count()} cores at best.",
         f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
         "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
         "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "

@@ -38,7 +38,7 @@ def test_backward_matches_autograd():
 
 
 def test_adam_matches_torch_optim():
-    ours = torch.randn(15, generator=torch.Generator().manual_seed(0))
+    ours = torch.randn(2, 15, generator=torch.Generator().manual_seed(0))  # two agents, one row each
     ref = ours.clone().requires_grad_()
     opt, ref_opt = Adam(ours, lr=1e-2), torch.optim.Adam([ref], lr=1e-2)
     for _ in range(20):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vcep_mj.study import Job, LocalBackend, assemble, plan, run_job, run_study
+from vcep_mj.study import Job, LocalBackend, assemble, group_jobs, plan, run_job, run_study
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {"max_episode_steps": 40, "learning_starts": 60, "eval_episodes": 2, "buffer_c0": 100, "batch_size": 16,
@@ -28,17 +28,28 @@ def test_plan_shares_prefixes():
     assert total == 2000 + 2000 + (100 + 500 + 1000 + 1500 + 2000) // 2
 
 
+def test_group_jobs_groups_seeds_of_the_same_job():
+    jobs = plan(["nature", "other", "vcep"], [0, 1, 2], [4, 8], {}, Path("s"))
+    groups = group_jobs(jobs, 2)
+    assert sorted(len(g) for g in groups) == [1] * 4 + [2] * 4  # 4 kinds of job, 3 seeds each
+    for g in groups:
+        assert len({(j.variant, j.first_episode, j.last_episode) for j in g}) == 1
+    assert sorted(j.job_id for g in groups for j in g) == sorted(j.job_id for j in jobs)
+
+
 def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
-    jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
-    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=2), log=lambda *_: None)
-    assert not errors
-    branched = assemble(results, ["other"], [0], [6])["other/6"]
-    scratch_job = Job("other_scratch", "other", 0, 1, 6, [6], budget=6, config=TINY)
-    scratch = run_job(dataclasses.asdict(scratch_job), str(tmp_path))
-    np.testing.assert_array_equal(branched["returns"][0], scratch["curve"]["return"])
-    np.testing.assert_array_equal(branched["capacity"][0], scratch["curve"]["capacity"])
-    assert branched["capacity"][0].tolist() == [100, 100, 100, 200, 200, 200]
-    assert {k: v for k, v in branched["evals"][0].items() if k != "seed"} == scratch["evals"]["6"]
+    # Two seeds in lockstep groups: the branch of each seed equals that seed's run from scratch, alone.
+    jobs = plan(["nature", "other"], [0, 1], [6], TINY, tmp_path)
+    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=2), log=lambda *_: None, group_size=2)
+    assert not errors and results["nature_seed0"]["group"] == ["nature_seed0", "nature_seed1"]
+    branched = assemble(results, ["other"], [0, 1], [6])["other/6"]
+    for i, seed in enumerate((0, 1)):
+        scratch_job = Job("other_scratch", "other", seed, 1, 6, [6], budget=6, config=TINY)
+        scratch = run_job(dataclasses.asdict(scratch_job), str(tmp_path))
+        np.testing.assert_array_equal(branched["returns"][i], scratch["curve"]["return"])
+        np.testing.assert_array_equal(branched["capacity"][i], scratch["curve"]["capacity"])
+        assert branched["capacity"][i].tolist() == [100, 100, 100, 200, 200, 200]
+        assert {k: v for k, v in branched["evals"][i].items() if k != "seed"} == scratch["evals"]["6"]
 
 
 def test_failed_job_is_retried_then_reported(tmp_path):

@@ -120,24 +120,33 @@ class DDPG:
         self.noise_scale = max(self.cfg.noise_min_std, self.cfg.noise_std * self.cfg.noise_decay ** (episode - 1))
         self.ou_state[:] = 0.0
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray, explore: bool = False) -> np.ndarray:
         """The policy's action; with `explore`, noise is added (and before `learning_starts`, the
         action is uniform random). Deterministic evaluation uses `explore=False`."""
-        if explore and self.env_steps < self.cfg.learning_starts:
-            return self.rng.uniform(-1.0, 1.0, size=self.action_dim).astype(np.float32)
+        if explore and self.warming_up:
+            return self.random_action()
         x = np.asarray(obs, dtype=np.float32).reshape(1, 1, self.obs_dim)
         action = self.actor.forward_numpy(x).reshape(self.action_dim)
-        if explore:
-            if self.cfg.noise == "gaussian":
-                noise = self.noise_scale * self.rng.standard_normal(self.action_dim)
-            else:  # Ornstein-Uhlenbeck with unit time step
-                self.ou_state += -self.cfg.ou_theta * self.ou_state + self.noise_scale * self.rng.standard_normal(
-                    self.action_dim
-                )
-                noise = self.ou_state
-            action = np.clip(action + noise, -1.0, 1.0)
-        return action.astype(np.float32)
+        return self.add_noise(action) if explore else action.astype(np.float32)
+
+    @property
+    def warming_up(self) -> bool:
+        """True until `learning_starts` env steps are stored: actions are then uniform random."""
+        return self.env_steps < self.cfg.learning_starts
+
+    def random_action(self) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size=self.action_dim).astype(np.float32)
+
+    def add_noise(self, action: np.ndarray) -> np.ndarray:
+        """Exploration: the policy's action plus Gaussian or OU noise, clipped to [-1, 1]."""
+        if self.cfg.noise == "gaussian":
+            noise = self.noise_scale * self.rng.standard_normal(self.action_dim)
+        else:  # Ornstein-Uhlenbeck with unit time step
+            self.ou_state += -self.cfg.ou_theta * self.ou_state + self.noise_scale * self.rng.standard_normal(
+                self.action_dim
+            )
+            noise = self.ou_state
+        return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
 
     def observe(
         self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool
@@ -145,14 +154,22 @@ class DDPG:
         """Store a transition and, once `learning_starts` steps are stored, do `gradient_steps`
         updates; returns whether it learned. `terminated` must be False on a time-limit
         truncation, so the target bootstraps through it."""
-        self.buffer.add(obs, action, reward, next_obs, terminated)
-        self.env_steps += 1
-        if self.env_steps < self.cfg.learning_starts or len(self.buffer) < self.batch_size:
+        self.store(obs, action, reward, next_obs, terminated)
+        if not self.ready_to_learn:
             return False
         for _ in range(self.cfg.gradient_steps):
             rows = torch.from_numpy(self.buffer.sample_rows(self.batch_size)).unsqueeze(0)
             self._update_stacked(self.buffer.split_rows(rows))
         return True
+
+    def store(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool) -> None:
+        """Store a transition (no learning): the first half of `observe`."""
+        self.buffer.add(obs, action, reward, next_obs, terminated)
+        self.env_steps += 1
+
+    @property
+    def ready_to_learn(self) -> bool:
+        return self.env_steps >= self.cfg.learning_starts and len(self.buffer) >= self.batch_size
 
     # ------------------------------------------------------------------------------ learning
     def update(self, batch: Batch) -> None:
@@ -190,10 +207,10 @@ class DDPG:
             "config": self.cfg.to_dict(),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
-            "actor": self.actor.flat.clone(),
-            "critic": self.critic.flat.clone(),
-            "actor_target": self.actor_target.flat.clone(),
-            "critic_target": self.critic_target.flat.clone(),
+            "actor": self.actor.flat[0].clone(),
+            "critic": self.critic.flat[0].clone(),
+            "actor_target": self.actor_target.flat[0].clone(),
+            "critic_target": self.critic_target.flat[0].clone(),
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
@@ -239,6 +256,98 @@ class DDPG:
         agent = cls(int(state["obs_dim"]), int(state["action_dim"]), cfg)
         agent.load_state_dict(state)
         return agent, state
+
+
+class AgentStack:
+    """The networks and optimisers of K `DDPG` agents stacked (row k is agent k), so that one
+    forward pass acts for all of them and one `ddpg_update` trains all of them.
+
+    Only the learned state moves into the stack; each agent keeps its buffer, RNGs, schedule, noise
+    and counters, so agent k draws the same noise and minibatches as it would alone. While stacked,
+    an agent's own networks are stale: `scatter(j)` copies row j back into its `DDPG` object (do it
+    before evaluating or checkpointing that agent). Used by `vcep_mj.training.train_lockstep`.
+    """
+
+    _SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps")
+
+    def __init__(self, agents: list[DDPG]) -> None:
+        if not agents:
+            raise ValueError("an AgentStack needs at least one agent")
+        first = agents[0]
+        for a in agents[1:]:
+            if (a.obs_dim, a.action_dim) != (first.obs_dim, first.action_dim):
+                raise ValueError("stacked agents must have the same observation and action sizes")
+            for name in self._SHARED:
+                if getattr(a.cfg, name) != getattr(first.cfg, name):
+                    raise ValueError(
+                        f"stacked agents must share {name}: {getattr(a.cfg, name)!r} != {getattr(first.cfg, name)!r}"
+                    )
+        self.agents = list(agents)
+        self.actor = StackedMLP.stack([a.actor for a in agents])
+        self.critic = StackedMLP.stack([a.critic for a in agents])
+        self.actor_target = StackedMLP.stack([a.actor_target for a in agents])
+        self.critic_target = StackedMLP.stack([a.critic_target for a in agents])
+        self.actor_opt = Adam.stack([a.actor_opt for a in agents])
+        self.critic_opt = Adam.stack([a.critic_opt for a in agents])
+
+    def _parts(self, owner) -> list:
+        return [owner.actor, owner.critic, owner.actor_target, owner.critic_target]
+
+    def scatter(self, j: int) -> None:
+        """Copy row j (networks, targets, optimiser state) into agent j's own objects."""
+        a = self.agents[j]
+        for mine, theirs in zip(self._parts(self), self._parts(a), strict=True):
+            theirs.flat.copy_(mine.flat[j : j + 1])
+        for mine, theirs in ((self.actor_opt, a.actor_opt), (self.critic_opt, a.critic_opt)):
+            theirs.m.copy_(mine.m[j : j + 1])
+            theirs.v.copy_(mine.v[j : j + 1])
+            theirs.steps.copy_(mine.steps[j : j + 1])
+
+    def subset(self, keep: list[int]) -> AgentStack:
+        """A stack of the agents at positions `keep`, with their current rows (agents leave a stack
+        when they finish; the others go on from where they are)."""
+        other = object.__new__(AgentStack)
+        other.agents = [self.agents[j] for j in keep]
+        index = torch.tensor(keep, dtype=torch.long)
+        other.actor, other.critic, other.actor_target, other.critic_target = (
+            net.select(index) for net in self._parts(self)
+        )
+        other.actor_opt, other.critic_opt = self.actor_opt.select(index), self.critic_opt.select(index)
+        return other
+
+    def update(self, positions: list[int]) -> None:
+        """One `ddpg_update` for the agents at `positions`, each on a minibatch from its own buffer.
+        Agents whose batch sizes differ (`other` with a batch factor) are updated in separate groups."""
+        groups: dict[int, list[int]] = {}
+        for j in positions:
+            groups.setdefault(self.agents[j].batch_size, []).append(j)
+        for batch_size, group in groups.items():
+            rows = np.stack([self.agents[j].buffer.sample_rows(batch_size) for j in group])
+            batch = self.agents[group[0]].buffer.split_rows(torch.from_numpy(rows))
+            whole = len(group) == len(self.agents)
+            part = self if whole else self.subset(group)
+            cfg = self.agents[0].cfg
+            td, q_pi = ddpg_update(
+                part.actor,
+                part.critic,
+                part.actor_target,
+                part.critic_target,
+                part.actor_opt,
+                part.critic_opt,
+                batch,
+                cfg.gamma,
+                cfg.tau,
+            )
+            if not whole:  # write the group's rows back
+                index = torch.tensor(group, dtype=torch.long)
+                for mine, theirs in zip(self._parts(self), self._parts(part), strict=True):
+                    mine.flat[index] = theirs.flat
+                for mine, theirs in ((self.actor_opt, part.actor_opt), (self.critic_opt, part.critic_opt)):
+                    mine.m[index], mine.v[index], mine.steps[index] = theirs.m, theirs.v, theirs.steps
+            for i, j in enumerate(group):
+                agent = self.agents[j]
+                agent._last_update = (td[i : i + 1], q_pi[i : i + 1])
+                agent.updates += 1
 
 
 def check_checkpoint(

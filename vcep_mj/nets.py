@@ -6,7 +6,8 @@ overhead (graph building, the autograd engine, `torch.optim`). Writing the three
 K agents with stacked weights (`torch.baddbmm`), one slice per agent. The tests check the gradients
 against autograd and `Adam` against `torch.optim.Adam`.
 
-Shapes: weights `(K, out, in)`, biases `(K, 1, out)`, inputs `(K, B, in)`.
+Shapes: parameters `(K, P)` (row k is agent k), weights `(K, out, in)` and biases `(K, 1, out)` are
+views into them, inputs `(K, B, in)`.
 """
 
 from __future__ import annotations
@@ -31,15 +32,18 @@ class StackedMLP:
             raise ValueError(f"layer sizes must be two or more positive integers, got {sizes}")
         self.sizes, self.k, self.tanh_output = list(sizes), len(generators), tanh_output
         self.n_layers = len(sizes) - 1
-        blocks: list[list[torch.Tensor]] = [[] for _ in range(2 * (len(sizes) - 1))]
+        rows = []
         for g in generators:
+            row = []
             for j, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
                 bound = 3e-3 if j == len(sizes) - 2 else 1.0 / math.sqrt(fan_in)
-                blocks[2 * j].append(torch.empty(fan_out, fan_in).uniform_(-bound, bound, generator=g))
-                blocks[2 * j + 1].append(torch.empty(1, fan_out).uniform_(-bound, bound, generator=g))
-        # All parameters live in one flat tensor (so Adam and the soft update are a few ops on one
-        # tensor); `params` are contiguous views into it: W0, b0, W1, b1, ...
-        self._set_flat(torch.cat([torch.stack(b).reshape(-1) for b in blocks]))
+                row.append(torch.empty(fan_out * fan_in).uniform_(-bound, bound, generator=g))
+                row.append(torch.empty(fan_out).uniform_(-bound, bound, generator=g))
+            rows.append(torch.cat(row))
+        # All parameters live in one (K, P) tensor, one row per agent (so Adam and the soft update
+        # are a few ops on one tensor, and agent k is the row flat[k]); `params` are views into it:
+        # W0, b0, W1, b1, ...
+        self._set_flat(torch.stack(rows))
 
     def _set_flat(self, flat: torch.Tensor) -> None:
         self.flat = flat
@@ -54,9 +58,9 @@ class StackedMLP:
     def _views(self, flat: torch.Tensor) -> list[torch.Tensor]:
         views, offset = [], 0
         for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:], strict=True):
-            for shape in ((self.k, fan_out, fan_in), (self.k, 1, fan_out)):
+            for shape in ((fan_out, fan_in), (1, fan_out)):
                 n = math.prod(shape)
-                views.append(flat[offset : offset + n].view(shape))
+                views.append(flat[:, offset : offset + n].view(self.k, *shape))
                 offset += n
         return views
 
@@ -64,7 +68,12 @@ class StackedMLP:
         """Output `(K, B, out)` and the activations the backward pass needs."""
         acts = [x]
         for j in range(self.n_layers):
-            x = torch.baddbmm(self.params[2 * j + 1], x, self._weights_t[j])
+            if self.sizes[j + 1] == 1:
+                # One output unit: as (W x^T)^T, which, unlike x W^T (a matrix-vector product),
+                # rounds the same for each agent whatever K is (so a stacked agent equals itself alone).
+                x = torch.baddbmm(self.params[2 * j + 1], self.params[2 * j], x.transpose(1, 2)).transpose(1, 2)
+            else:
+                x = torch.baddbmm(self.params[2 * j + 1], x, self._weights_t[j])
             if j < self.n_layers - 1:
                 x = x.clamp_(min=0.0)  # ReLU
             acts.append(x)
@@ -104,7 +113,10 @@ class StackedMLP:
         grad_in = None
         for j in range(self.n_layers - 1, -1, -1):
             if param_grad:
-                torch.bmm(g.transpose(1, 2), acts[j], out=self._grad_views[2 * j])
+                if self.sizes[j + 1] == 1:  # sum over the batch of g * x: K-independent rounding, as above
+                    torch.sum(g * acts[j], dim=1, keepdim=True, out=self._grad_views[2 * j])
+                else:
+                    torch.bmm(g.transpose(1, 2), acts[j], out=self._grad_views[2 * j])
                 torch.sum(g, dim=1, keepdim=True, out=self._grad_views[2 * j + 1])
             if j > 0:
                 # Through the ReLU of layer j - 1: g * (acts[j] > 0), in one op.
@@ -116,57 +128,112 @@ class StackedMLP:
     def grad_views(self, flat_grad: torch.Tensor) -> list[torch.Tensor]:
         return self._views(flat_grad)
 
-    def copy(self) -> StackedMLP:
+    def _with_flat(self, flat: torch.Tensor) -> StackedMLP:
         other = object.__new__(StackedMLP)
-        other.sizes, other.k, other.tanh_output = list(self.sizes), self.k, self.tanh_output
+        other.sizes, other.k, other.tanh_output = list(self.sizes), len(flat), self.tanh_output
         other.n_layers = self.n_layers
-        other._set_flat(self.flat.clone())
+        other._set_flat(flat)
         return other
+
+    def copy(self) -> StackedMLP:
+        return self._with_flat(self.flat.clone())
+
+    def select(self, index: torch.Tensor) -> StackedMLP:
+        """A new stack of the agents (rows) in `index`, copied."""
+        return self._with_flat(self.flat.index_select(0, index))
+
+    @staticmethod
+    def stack(nets: list[StackedMLP]) -> StackedMLP:
+        """One stack of the agents of `nets` (same sizes), copied, in order."""
+        first = nets[0]
+        if any(n.sizes != first.sizes or n.tanh_output != first.tanh_output for n in nets):
+            raise ValueError("only networks of the same sizes and output can be stacked")
+        return first._with_flat(torch.cat([n.flat for n in nets]))
 
     def soft_update_from(self, online: StackedMLP, tau: float) -> None:
         """self <- tau * online + (1 - tau) * self."""
         self.flat.lerp_(online.flat, tau)
 
     def load_flat(self, flat: torch.Tensor) -> None:
-        if not isinstance(flat, torch.Tensor) or flat.shape != self.flat.shape:
+        """Copy parameters in: a `(K, P)` tensor like `flat`, or for one agent also its `(P,)` row."""
+        if not isinstance(flat, torch.Tensor) or flat.numel() != self.flat.numel() or flat.dim() not in (1, 2):
             shape = tuple(flat.shape) if isinstance(flat, torch.Tensor) else type(flat).__name__
             raise ValueError(f"parameters of shape {shape} do not fit layer sizes {self.sizes} for {self.k} agent(s)")
-        self.flat.copy_(flat)
+        if flat.dim() == 2 and flat.shape != self.flat.shape:
+            raise ValueError(f"parameters of shape {tuple(flat.shape)} do not fit {tuple(self.flat.shape)}")
+        self.flat.copy_(flat.view(self.flat.shape))
 
 
 class Adam:
-    """Adam (Kingma and Ba 2015) on one flat parameter tensor; matches `torch.optim.Adam` (no
-    weight decay, no amsgrad), whose fused CPU kernel does the arithmetic in one call:
+    """Adam (Kingma and Ba 2015) for the `(K, P)` parameters of K agents, each row with its own step
+    count; matches `torch.optim.Adam` (no weight decay, no amsgrad), whose fused CPU kernel does the
+    arithmetic in one call for all K rows:
 
         m <- beta1 m + (1 - beta1) g,   v <- beta2 v + (1 - beta2) g^2,   t <- t + 1
         param <- param - lr * (m / (1 - beta1^t)) / (sqrt(v / (1 - beta2^t)) + eps)
     """
 
     def __init__(self, param: torch.Tensor, lr: float, betas=(0.9, 0.999), eps: float = 1e-8) -> None:
+        if param.dim() != 2:
+            raise ValueError(f"Adam expects (K, P) parameters, one row per agent, got shape {tuple(param.shape)}")
         self.lr, self.beta1, self.beta2, self.eps = lr, betas[0], betas[1], eps
-        self.m = torch.zeros_like(param)
-        self.v = torch.zeros_like(param)
-        self._step = torch.zeros((), dtype=torch.float32)  # the fused kernel reads t from a tensor
+        self._set_state(torch.zeros_like(param), torch.zeros_like(param), torch.zeros(len(param)))
+
+    def _set_state(self, m: torch.Tensor, v: torch.Tensor, steps: torch.Tensor) -> None:
+        self.m, self.v = m, v
+        self.steps = steps.to(torch.float32)  # (K,): the fused kernel reads t from a tensor per row
+        self._rows = (list(m.unbind(0)), list(v.unbind(0)), list(self.steps.unbind(0)))
+
+    @staticmethod
+    def stack(opts: list[Adam]) -> Adam:
+        """One optimiser over the rows of `opts` (same hyperparameters), state copied, in order."""
+        first = opts[0]
+        if any((o.lr, o.beta1, o.beta2, o.eps) != (first.lr, first.beta1, first.beta2, first.eps) for o in opts):
+            raise ValueError("only optimisers with the same hyperparameters can be stacked")
+        return first._with_state(
+            torch.cat([o.m for o in opts]), torch.cat([o.v for o in opts]), torch.cat([o.steps for o in opts])
+        )
+
+    def select(self, index: torch.Tensor) -> Adam:
+        """The optimiser of the rows in `index`, state copied."""
+        return self._with_state(self.m[index], self.v[index], self.steps[index])
+
+    def _with_state(self, m: torch.Tensor, v: torch.Tensor, steps: torch.Tensor) -> Adam:
+        other = object.__new__(Adam)
+        other.lr, other.beta1, other.beta2, other.eps = self.lr, self.beta1, self.beta2, self.eps
+        other._set_state(m, v, steps)
+        return other
 
     @property
     def t(self) -> int:
-        return int(self._step)
+        """The step count of agent 0 (the only agent of a `DDPG`)."""
+        return int(self.steps[0])
 
     def step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
-        """One Adam step on `param`, in place."""
-        self._step += 1
+        """One Adam step on each row of `param`, in place."""
+        self.steps += 1
+        m, v, steps = self._rows
         torch._fused_adam_(
-            [param], [grad], [self.m], [self.v], [], [self._step],
+            list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps,
             lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
             amsgrad=False, maximize=False,
         )  # fmt: skip
 
     def state_dict(self) -> dict:
-        return {"m": self.m.clone(), "v": self.v.clone(), "t": self.t}
+        """One agent's state (K = 1), as in checkpoint format 1: flat m and v, integer t."""
+        if len(self.steps) != 1:
+            raise ValueError("state_dict holds one agent; take rows of m, v and steps for a stack")
+        return {"m": self.m[0].clone(), "v": self.v[0].clone(), "t": self.t}
 
     def load_state_dict(self, state: dict) -> None:
         m, v = state["m"], state["v"]
-        if not isinstance(m, torch.Tensor) or m.shape != self.m.shape or v.shape != self.v.shape:
+        if (
+            not isinstance(m, torch.Tensor)
+            or not isinstance(v, torch.Tensor)
+            or m.numel() != self.m.numel()
+            or v.numel() != self.v.numel()
+            or len(self.steps) != 1
+        ):
             raise ValueError("optimiser state does not fit the network")
-        self.m, self.v = m.clone(), v.clone()
-        self._step = torch.tensor(float(int(state["t"])), dtype=torch.float32)
+        steps = torch.tensor([float(int(state["t"]))])
+        self._set_state(m.reshape(self.m.shape).clone(), v.reshape(self.v.shape).clone(), steps)

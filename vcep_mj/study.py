@@ -10,9 +10,15 @@ Work plan (only the work that is needed):
 Per seed that is 2 max(B) + sum(B)/2 episodes instead of 2 max(B) + 2 sum(B)... (3 x 5100 = 15,300
 for the paper's budgets, against 6,550 here).
 
+Jobs that differ only in their seed run as one group in one worker process (`group_jobs`): the
+group's agents step their envs together and share one batched forward pass and one stacked update
+per env step (`vcep_mj.training.train_lockstep`). On small networks that is ~2x the throughput of
+one agent per process, and each agent computes exactly what it would alone: `tests/test_training.py`
+checks that bit for bit.
+
 Each job writes one JSON file into `<study>/jobs/` atomically; a study that is started again skips
-the jobs already done. A job that fails is retried once, then reported with its error: the report
-lists it, nothing is dropped silently.
+the jobs already done. A group that fails is retried once, then each of its jobs is reported with
+the error: the report lists them, nothing is dropped silently.
 """
 
 from __future__ import annotations
@@ -135,61 +141,90 @@ def job_config(job: Job) -> Config:
     return Config.from_dict({**Config().to_dict(), **values})
 
 
+def group_jobs(jobs: list[Job], size: int) -> list[list[Job]]:
+    """Jobs that differ only in their seed, in groups of at most `size`: each group trains in one
+    process, its agents in lockstep (`vcep_mj.training.train_lockstep`)."""
+    if int(size) != size or size < 1:
+        raise ValueError(f"group size must be an integer >= 1, got {size!r}")
+    kinds: dict[str, list[Job]] = {}
+    for job in jobs:
+        key = {k: v for k, v in dataclasses.asdict(job).items() if k not in ("job_id", "seed", "start_checkpoint")}
+        kinds.setdefault(json.dumps(key, sort_keys=True), []).append(job)
+    return [same[i : i + size] for same in kinds.values() for i in range(0, len(same), size)]
+
+
+def group_work(group: list[Job]) -> int:
+    """Training episodes of a group, to start the longest groups first."""
+    return sum(j.last_episode - j.first_episode + 1 for j in group)
+
+
 def run_job(job_dict: dict, study_dir: str) -> dict:
-    """Train one segment and evaluate it at its budgets. Runs in a worker process."""
+    """Train one job alone (a group of one)."""
+    return run_group([job_dict], study_dir)[0]
+
+
+def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
+    """Train a group of jobs that differ only in seed, in lockstep, and evaluate each at its
+    budgets; one result per job. Runs in a worker process."""
     import torch
 
+    from vcep_mj.buffer import safe_torch_load
     from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import evaluate, make_env, train_episode
+    from vcep_mj.training import evaluate, make_env, train_lockstep
 
-    job = Job(**job_dict)
-    cfg = job_config(job)
-    torch.set_num_threads(max(1, cfg.torch_threads))
+    code = code_fingerprint()  # the code that runs, read before it runs
+    jobs = [Job(**d) for d in job_dicts]
+    first, last = jobs[0].first_episode, jobs[0].last_episode
+    if any((j.first_episode, j.last_episode) != (first, last) for j in jobs):
+        raise ValueError("a group's jobs must cover the same episodes")
+    cfgs = [job_config(j) for j in jobs]
+    torch.set_num_threads(max(1, cfgs[0].torch_threads))
     t0 = time.perf_counter()
-    env = make_env(cfg)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    agent = DDPG(obs_dim, act_dim, cfg)
-    if job.start_checkpoint:
-        from vcep_mj.buffer import safe_torch_load
+    envs = [make_env(cfg) for cfg in cfgs]
+    obs_dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+    agents = [DDPG(obs_dim, act_dim, cfg) for cfg in cfgs]
+    for job, agent in zip(jobs, agents, strict=True):
+        if job.start_checkpoint:
+            agent.load_state_dict(safe_torch_load(job.start_checkpoint))  # nature's state, other's schedule
+            if agent.episode != job.first_episode - 1:
+                raise RuntimeError(
+                    f"checkpoint {job.start_checkpoint} is at episode {agent.episode}, not {job.first_episode - 1}"
+                )
+    # Evaluation resets every episode from its own seed, so the group can share these envs.
+    eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
+    keys = ("episode", "return", "success", "collisions", "capacity", "steps")
+    curves: list[dict[str, list]] = [{key: [] for key in keys} for _ in jobs]
+    evals: list[dict[str, dict]] = [{} for _ in jobs]
 
-        state = safe_torch_load(job.start_checkpoint)
-        agent.load_state_dict(state)  # the nature state; this agent's schedule is `other`'s
-        if agent.episode != job.first_episode - 1:
-            raise RuntimeError(
-                f"checkpoint {job.start_checkpoint} is at episode {agent.episode}, not {job.first_episode - 1}"
-            )
-    eval_envs = {layout: make_env(cfg, layout=layout) for layout in cfg.eval_layouts}
-    curve: dict[str, list] = {"episode": [], "return": [], "success": [], "collisions": [], "capacity": [], "steps": []}
-    evals: dict[str, dict] = {}
-    steps = 0
-    for episode in range(job.first_episode, job.last_episode + 1):
-        s = train_episode(env, agent, episode)
-        steps += s.steps
-        for key, value in (
-            ("episode", episode),
-            ("return", s.episode_return),
-            ("success", int(s.success)),
-            ("collisions", s.collisions),
-            ("capacity", s.capacity),
-            ("steps", s.steps),
-        ):
-            curve[key].append(value)
-        if episode in job.checkpoint_at:
-            path = _checkpoint_path(Path(study_dir), job.variant, job.seed, episode)
+    def on_episode(k: int, s) -> None:
+        job, agent = jobs[k], agents[k]
+        values = (s.episode, s.episode_return, int(s.success), s.collisions, s.capacity, s.steps)
+        for key, value in zip(keys, values, strict=True):
+            curves[k][key].append(value)
+        if s.episode in job.checkpoint_at:
+            path = _checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
             path.parent.mkdir(parents=True, exist_ok=True)
             agent.save(path)
-        if episode in job.eval_at:
-            evals[str(episode)] = {
-                layout: evaluate(e, agent.act, cfg.eval_episodes, cfg.seed) for layout, e in eval_envs.items()
+        if s.episode in job.eval_at:
+            evals[k][str(s.episode)] = {
+                layout: evaluate(e, agent.act, cfgs[k].eval_episodes, cfgs[k].seed) for layout, e in eval_envs.items()
             }
-    return {
-        "job": dataclasses.asdict(job),
-        "code": code_fingerprint(),
-        "curve": curve,
-        "evals": evals,
-        "wall_s": time.perf_counter() - t0,
-        "env_steps": steps,
-    }
+
+    train_lockstep(envs, agents, first, last, on_episode)
+    wall = time.perf_counter() - t0
+    ids = [j.job_id for j in jobs]
+    return [
+        {
+            "job": dataclasses.asdict(job),
+            "code": code,
+            "curve": curves[k],
+            "evals": evals[k],
+            "wall_s": wall,  # the group's: its jobs ran together
+            "group": ids,
+            "env_steps": int(sum(curves[k]["steps"])),
+        }
+        for k, job in enumerate(jobs)
+    ]
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -204,50 +239,60 @@ class LocalBackend:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or os.cpu_count() or 1
 
-    def run(self, jobs: list[Job], study_dir: Path, on_done: Callable[[str, dict | None, str | None], None]) -> None:
+    def run(
+        self, groups: list[list[Job]], study_dir: Path, on_done: Callable[[str, dict | None, str | None], None]
+    ) -> None:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        pending = {j.job_id: j for j in jobs}
-        attempts: dict[str, int] = {}
+        pending = dict(enumerate(groups))
+        attempts: dict[int, int] = {}
         with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn")) as pool:
-            running: dict[Any, str] = {}
-
-            def ready(job: Job) -> bool:
-                return job.start_checkpoint is None or Path(job.start_checkpoint).exists()
+            running: dict[Any, int] = {}
 
             def launch() -> None:
-                for job_id, job in list(pending.items()):
-                    if ready(job) and job_id not in running.values():
-                        attempts[job_id] = attempts.get(job_id, 0) + 1
-                        running[pool.submit(run_job, dataclasses.asdict(job), str(study_dir))] = job_id
-                        del pending[job_id]
+                for g in sorted((g for g in pending if _ready(pending[g])), key=lambda g: -group_work(pending[g])):
+                    attempts[g] = attempts.get(g, 0) + 1
+                    group = [dataclasses.asdict(j) for j in pending.pop(g)]
+                    running[pool.submit(run_group, group, str(study_dir))] = g
 
             launch()
             while running:
                 done, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for future in done:
-                    job_id = running.pop(future)
+                    g = running.pop(future)
                     try:
-                        on_done(job_id, future.result(), None)
+                        for result in future.result():
+                            on_done(result["job"]["job_id"], result, None)
                     except Exception as err:  # retried once, then reported
                         message = "".join(traceback.format_exception_only(type(err), err)).strip()
-                        if attempts[job_id] < 2:
-                            pending[job_id] = next(j for j in jobs if j.job_id == job_id)
+                        if attempts[g] < 2:
+                            pending[g] = groups[g]
                         else:
-                            on_done(job_id, None, message)
+                            for job in groups[g]:
+                                on_done(job.job_id, None, message)
                 launch()
-            for job_id in pending:  # never started: their checkpoint never appeared
-                on_done(job_id, None, "not run: the nature checkpoint it branches from was not written")
+            _never_started(pending, on_done)
+
+
+def _ready(group: list[Job]) -> bool:
+    """Whether the nature checkpoints a group branches from exist yet."""
+    return all(j.start_checkpoint is None or Path(j.start_checkpoint).exists() for j in group)
+
+
+def _never_started(pending: dict[int, list[Job]], on_done) -> None:
+    for group in pending.values():
+        for job in group:
+            on_done(job.job_id, None, "not run: the nature checkpoint it branches from was not written")
 
 
 class RayBackend:
-    """The same jobs as Ray tasks on a cluster (`ray start --head`; `--address <head>:6379`)."""
+    """The same groups as Ray tasks on a cluster (`ray start --head`; `--address <head>:6379`)."""
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
         self.address, self.num_cpus = address, num_cpus
 
-    def run(self, jobs: list[Job], study_dir: Path, on_done) -> None:
+    def run(self, groups: list[list[Job]], study_dir: Path, on_done) -> None:
         try:
             import ray
         except ImportError:
@@ -257,29 +302,23 @@ class RayBackend:
                 ray.init(address=self.address)
             else:
                 ray.init(num_cpus=self.num_cpus)
-        remote = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=True)(run_job)
-        pending = {j.job_id: j for j in jobs}
-        running: dict[Any, str] = {}
+        remote = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=True)(run_group)
+        pending = dict(enumerate(groups))
+        running: dict[Any, int] = {}
         while pending or running:
-            for job_id, job in list(pending.items()):
-                if job.start_checkpoint is None or Path(job.start_checkpoint).exists():
-                    running[remote.remote(dataclasses.asdict(job), str(study_dir))] = job_id
-                    del pending[job_id]
+            for g in sorted((g for g in pending if _ready(pending[g])), key=lambda g: -group_work(pending[g])):
+                running[remote.remote([dataclasses.asdict(j) for j in pending.pop(g)], str(study_dir))] = g
             if not running:
-                for job_id in pending:
-                    on_done(job_id, None, "not run: the nature checkpoint it branches from was not written")
+                _never_started(pending, on_done)
                 return
             done, _ = ray.wait(list(running), num_returns=1)
-            job_id = running.pop(done[0])
+            g = running.pop(done[0])
             try:
-                on_done(job_id, ray.get(done[0]), None)
+                for result in ray.get(done[0]):
+                    on_done(result["job"]["job_id"], result, None)
             except Exception as err:
-                on_done(job_id, None, f"{type(err).__name__}: {err}")
-
-
-def _definition(job: dict) -> dict:
-    """What decides a job's numbers (not where its start checkpoint happens to be stored)."""
-    return {k: v for k, v in job.items() if k != "start_checkpoint"}
+                for job in groups[g]:
+                    on_done(job.job_id, None, f"{type(err).__name__}: {err}")
 
 
 def _definition(job: dict) -> dict:
@@ -312,8 +351,10 @@ def run_study(
     jobs: list[Job],
     backend,
     log: Callable[[str], None] = print,
+    group_size: int = 1,
 ) -> tuple[dict[str, dict], dict[str, str]]:
-    """Run the jobs not already done; returns (results by job id, errors by job id)."""
+    """Run the jobs not already done, in groups of up to `group_size` seeds trained in lockstep;
+    returns (results by job id, errors by job id)."""
     job_dir = Path(study_dir) / "jobs"
     job_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict] = load_done(study_dir, jobs, log)
@@ -328,7 +369,8 @@ def run_study(
             _write_json(job_dir / f"{job_id}.json", result)
             results[job_id] = result
             log(
-                f"[{len(results)}/{len(jobs)}] {job_id}: {result['wall_s']:.0f} s, "
+                f"[{len(results)}/{len(jobs)}] {job_id}: {result['wall_s']:.0f} s "
+                f"(group of {len(result.get('group', [job_id]))}), "
                 f"{result['env_steps']} steps ({time.perf_counter() - t0:.0f} s in all)"
             )
         else:
@@ -336,7 +378,7 @@ def run_study(
             log(f"FAILED {job_id}: {error}")
 
     if todo:
-        backend.run(todo, Path(study_dir), on_done)
+        backend.run(group_jobs(todo, group_size), Path(study_dir), on_done)
     return results, errors
 
 

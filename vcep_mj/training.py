@@ -13,7 +13,7 @@ import numpy as np
 
 from vcep_mj import ENV_ID
 from vcep_mj.config import Config
-from vcep_mj.ddpg import DDPG
+from vcep_mj.ddpg import DDPG, AgentStack
 from vcep_mj.layouts import shortest_path_length
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -68,6 +68,37 @@ def _spl(success: bool, shortest: float, actual: float) -> float:
     return shortest / max(actual, shortest)
 
 
+class _Tally:
+    """What an episode adds up to, step by step (shared by `run_episode` and `train_lockstep`)."""
+
+    def __init__(self, info: dict) -> None:
+        self.t0 = time.perf_counter()
+        self.prev = info["position"]
+        self.total, self.length, self.steps = 0.0, 0.0, 0
+
+    def add(self, reward: float, info: dict) -> None:
+        pos = info["position"]
+        if not info["collided"]:  # a respawn jump is not driven path
+            self.length += math.hypot(pos[0] - self.prev[0], pos[1] - self.prev[1])
+        self.prev = pos
+        self.total += reward
+        self.steps += 1
+
+    def stats(self, info: dict, episode: int, shortest: float = math.nan) -> EpisodeStats:
+        success = bool(info["is_success"])
+        return EpisodeStats(
+            episode=episode,
+            steps=self.steps,
+            episode_return=self.total,
+            success=success,
+            collisions=int(info["collisions"]),
+            path_length_m=self.length,
+            shortest_path_m=shortest,
+            spl=_spl(success, shortest, self.length),
+            wall_s=time.perf_counter() - self.t0,
+        )
+
+
 def run_episode(
     env: gym.Env,
     act: Callable[[np.ndarray], np.ndarray],
@@ -81,14 +112,12 @@ def run_episode(
 
     With `spl`, the layout's shortest collision-free path is computed (tens of ms: evaluation only).
     """
-    t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     shortest = shortest_path_length(base.layout, base.arena_half_m) if spl else math.nan
     if on_step is not None:
         on_step(env, None, 0.0, info)
-    prev = info["position"]
-    total, length, steps = 0.0, 0.0, 0
+    tally = _Tally(info)
     while True:
         action = act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
@@ -96,27 +125,20 @@ def run_episode(
             on_transition(obs, action, reward, next_obs, terminated)
         if on_step is not None:
             on_step(env, action, reward, info)
-        pos = info["position"]
-        if not info["collided"]:  # a respawn jump is not driven path
-            length += math.hypot(pos[0] - prev[0], pos[1] - prev[1])
-        prev = pos
-        total += reward
-        steps += 1
+        tally.add(reward, info)
         obs = next_obs
         if terminated or truncated:
             break
-    success = bool(info["is_success"])
-    return EpisodeStats(
-        episode=episode,
-        steps=steps,
-        episode_return=total,
-        success=success,
-        collisions=int(info["collisions"]),
-        path_length_m=length,
-        shortest_path_m=shortest,
-        spl=_spl(success, shortest, length),
-        wall_s=time.perf_counter() - t0,
-    )
+    return tally.stats(info, episode, shortest)
+
+
+def _with_learner_stats(stats: EpisodeStats, agent: DDPG) -> EpisodeStats:
+    stats.capacity = agent.buffer.capacity
+    stats.buffer_size = len(agent.buffer)
+    stats.batch_size = agent.batch_size
+    stats.critic_loss = agent.last_losses["critic_loss"]
+    stats.actor_loss = agent.last_losses["actor_loss"]
+    return stats
 
 
 def train_episode(env: gym.Env, agent: DDPG, episode: int, on_step: StepHook | None = None) -> EpisodeStats:
@@ -130,12 +152,78 @@ def train_episode(env: gym.Env, agent: DDPG, episode: int, on_step: StepHook | N
         on_transition=agent.observe,
         episode=episode,
     )
-    stats.capacity = agent.buffer.capacity
-    stats.buffer_size = len(agent.buffer)
-    stats.batch_size = agent.batch_size
-    stats.critic_loss = agent.last_losses["critic_loss"]
-    stats.actor_loss = agent.last_losses["actor_loss"]
-    return stats
+    return _with_learner_stats(stats, agent)
+
+
+def train_lockstep(
+    envs: list[gym.Env],
+    agents: list[DDPG],
+    first_episode: int,
+    last_episode: int,
+    on_episode: Callable[[int, EpisodeStats], None] | None = None,
+) -> None:
+    """Train K agents, agent k on `envs[k]`, over episodes first..last, in lockstep: each env step
+    one batched forward pass acts for all K and one stacked update (`AgentStack`) trains all K.
+
+    Agent k goes through exactly the steps of `train_episode` alone, in the same order, with its own
+    RNGs and buffer: the same episodes, noise and minibatches. What can differ is floating-point
+    rounding in the batched matrix products (tests/test_training.py measures it). Episodes end at
+    different steps: an agent whose episode ends starts its next one at once; one past
+    `last_episode` leaves the stack. `on_episode(k, stats)` is called at the end of each episode
+    of agent k, with agent k's own networks up to date (so it may evaluate or checkpoint it).
+    """
+    if len(envs) != len(agents) or not agents:
+        raise ValueError(f"need one env per agent, got {len(envs)} envs for {len(agents)} agents")
+    if last_episode < first_episode:
+        return
+    episode = [first_episode] * len(agents)
+    obs: list[np.ndarray] = [np.empty(0)] * len(agents)
+    tallies: list[_Tally | None] = [None] * len(agents)
+
+    def start(k: int) -> None:
+        agents[k].begin_episode(episode[k])
+        obs[k], info = envs[k].reset(seed=episode_seed(agents[k].cfg.seed, episode[k]))
+        tallies[k] = _Tally(info)
+
+    for k in range(len(agents)):
+        start(k)
+    stack = AgentStack(agents)
+    active = list(range(len(agents)))  # agent index of each stack row
+    gradient_steps = agents[0].cfg.gradient_steps
+    while active:
+        policy = stack.actor.forward_numpy(np.stack([obs[k] for k in active])[:, None, :])
+        learners, ended = [], []
+        for j, k in enumerate(active):
+            agent = agents[k]
+            action = agent.random_action() if agent.warming_up else agent.add_noise(policy[j, 0])
+            next_obs, reward, terminated, truncated, info = envs[k].step(action)
+            agent.store(obs[k], action, reward, next_obs, terminated)
+            tallies[k].add(reward, info)
+            obs[k] = next_obs
+            if agent.ready_to_learn:
+                learners.append(j)
+            if terminated or truncated:
+                ended.append((j, info))
+        for _ in range(gradient_steps):
+            if learners:
+                stack.update(learners)
+        leaving = []
+        for j, info in ended:
+            k = active[j]
+            stack.scatter(j)
+            stats = _with_learner_stats(tallies[k].stats(info, episode[k]), agents[k])
+            if on_episode is not None:
+                on_episode(k, stats)
+            episode[k] += 1
+            if episode[k] > last_episode:
+                leaving.append(j)
+            else:
+                start(k)
+        if leaving:
+            keep = [j for j in range(len(active)) if j not in leaving]
+            active = [active[j] for j in keep]
+            if keep:
+                stack = stack.subset(keep)
 
 
 def evaluate(
