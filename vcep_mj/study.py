@@ -12,9 +12,9 @@ for the paper's budgets, against 6,550 here).
 
 Jobs that differ only in their seed run as one group in one worker process (`group_jobs`): the
 group's agents step their envs together and share one batched forward pass and one stacked update
-per env step (`vcep_mj.training.train_lockstep`). On small networks that is ~2x the throughput of
-one agent per process, and each agent computes exactly what it would alone: `tests/test_training.py`
-checks that bit for bit.
+per env step (`vcep_mj.training.train_lockstep`). On the default 64-64 networks that is 1.6x the
+throughput of one seed at a time (`scripts/bench_lockstep.py`), and each agent computes exactly what
+it would alone: `tests/test_training.py` checks that bit for bit.
 
 Each job writes one JSON file into `<study>/jobs/` atomically; a study that is started again skips
 the jobs already done. A group that fails is retried once, then each of its jobs is reported with

@@ -166,8 +166,10 @@ def train_lockstep(
     one batched forward pass acts for all K and one stacked update (`AgentStack`) trains all K.
 
     Agent k goes through exactly the steps of `train_episode` alone, in the same order, with its own
-    RNGs and buffer: the same episodes, noise and minibatches. What can differ is floating-point
-    rounding in the batched matrix products (tests/test_training.py measures it). Episodes end at
+    RNGs and buffer: the same episodes, noise and minibatches. Only floating-point rounding in the
+    batched matrix products could differ, and `StackedMLP` computes its one-output layers so that
+    it does not: tests/test_training.py checks that agents in lockstep equal agents alone bit for
+    bit (a BLAS that blocks batched products by K could break that). Episodes end at
     different steps: an agent whose episode ends starts its next one at once; one past
     `last_episode` leaves the stack. `on_episode(k, stats)` is called at the end of each episode
     of agent k, with agent k's own networks up to date (so it may evaluate or checkpoint it).
