@@ -32,21 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from vcep_mj.backends import LocalBackend, RayBackend, load_done, run_study
 from vcep_mj.buffer import VARIANTS
+from vcep_mj.results import METRICS, assemble, fmt_ci, score_matrix
 from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
-from vcep_mj.study import (
-    EVAL_LAYOUTS,
-    METRICS,
-    PAPER_BUDGETS,
-    LocalBackend,
-    RayBackend,
-    assemble,
-    fmt_ci,
-    load_done,
-    plan,
-    run_study,
-    score_matrix,
-)
+from vcep_mj.study import EVAL_LAYOUTS, PAPER_BUDGETS, plan
 
 QUICK = {
     "seeds": 2,

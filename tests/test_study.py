@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vcep_mj.study import Job, LocalBackend, assemble, group_jobs, plan, run_job, run_study
+from vcep_mj.backends import LocalBackend, run_study
+from vcep_mj.results import assemble
+from vcep_mj.study import Job, checkpoint_path, group_jobs, plan, run_job
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {"max_episode_steps": 40, "learning_starts": 60, "eval_episodes": 2, "buffer_c0": 100, "batch_size": 16,
@@ -40,6 +42,10 @@ def test_group_jobs_groups_seeds_of_the_same_job():
 def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
     # Two seeds in lockstep groups: the branch of each seed equals that seed's run from scratch, alone.
     jobs = plan(["nature", "other"], [0, 1], [6], TINY, tmp_path)
+    for seed in (0, 1):  # left by an older study: must not start the branches before nature rewrites them
+        stale = checkpoint_path(tmp_path, "nature", seed, 3)
+        stale.parent.mkdir(parents=True, exist_ok=True)
+        stale.write_bytes(b"an older checkpoint")
     results, errors = run_study(tmp_path, jobs, LocalBackend(workers=2), log=lambda *_: None, group_size=2)
     assert not errors and results["nature_seed0"]["group"] == ["nature_seed0", "nature_seed1"]
     branched = assemble(results, ["other"], [0, 1], [6])["other/6"]
@@ -92,7 +98,7 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
 
 def test_ray_backend_equals_local_backend(tmp_path):
     ray = __import__("pytest").importorskip("ray")
-    from vcep_mj.study import RayBackend
+    from vcep_mj.backends import RayBackend
 
     jobs_local = plan(["nature", "other", "vcep"], [0], [4], TINY, tmp_path / "local")
     local, errors = run_study(tmp_path / "local", jobs_local, LocalBackend(workers=2), log=lambda *_: None)

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import torch
 
 from vcep_mj.baseline import ScriptedPolicy
@@ -96,7 +97,9 @@ def truncate_csv(path: Path, last_episode: int) -> None:
 class Run:
     """Owns a run folder. `Run.create(...)` for a new run, `Run.resume(...)` to continue one."""
 
-    def __init__(self, run_dir: Path, cfg: Config, agent: DDPG, start_episode: int, log=print) -> None:
+    def __init__(
+        self, run_dir: Path, cfg: Config, agent: DDPG, start_episode: int, log=print, env: gym.Env | None = None
+    ) -> None:
         self.dir, self.cfg, self.agent, self.start_episode, self.log = run_dir, cfg, agent, start_episode, log
         self.ckpt_dir = run_dir / "checkpoints"
         self.video_dir = run_dir / "videos"
@@ -108,7 +111,7 @@ class Run:
             if not ok:
                 self.videos = False
                 self.log(f"note: videos and MCAP camera frames are off: no OpenGL for offscreen rendering ({reason})")
-        self.env = make_env(cfg)
+        self.env = env if env is not None else make_env(cfg)
         render = "rgb_array" if self.videos else None
         self.eval_envs = {
             layout: make_env(cfg, layout=layout, render_mode=render, width=cfg.video_width, height=cfg.video_height)
@@ -130,10 +133,9 @@ class Run:
         _make_writable(run_dir)
         atomic_write_text(run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2) + "\n")
         torch.set_num_threads(max(1, cfg.torch_threads))
-        probe = make_env(cfg)
-        agent = DDPG(probe.observation_space.shape[0], probe.action_space.shape[0], cfg)
-        probe.close()
-        run = cls(run_dir, cfg, agent, start_episode=1, log=log)
+        env = make_env(cfg)  # the training env, also read for the agent's sizes
+        agent = DDPG(env.observation_space.shape[0], env.action_space.shape[0], cfg)
+        run = cls(run_dir, cfg, agent, start_episode=1, log=log, env=env)
         run._write_baseline()
         return run
 
@@ -151,18 +153,17 @@ class Run:
             raise UsageError(f"config.json of {str(run_dir)!r} is unreadable: {err}") from None
         _make_writable(run_dir)
         torch.set_num_threads(max(1, cfg.torch_threads))
-        probe = make_env(cfg)
+        env = make_env(cfg)
         try:
-            agent, _ = DDPG.load(ckpt, probe.observation_space.shape[0], probe.action_space.shape[0])
+            agent, _ = DDPG.load(ckpt, env.observation_space.shape[0], env.action_space.shape[0])
         except ValueError as err:
             raise UsageError(str(err)) from None
-        probe.close()
         done = agent.episode
         truncate_csv(run_dir / "metrics.csv", done)
         truncate_csv(run_dir / "eval.csv", done)
         for p in clean_partials(run_dir):
             log(f"removed half-written {p.name}")
-        return cls(run_dir, cfg, agent, start_episode=done + 1, log=log)
+        return cls(run_dir, cfg, agent, start_episode=done + 1, log=log, env=env)
 
     # ------------------------------------------------------------------------------ training
     def train(self, progress: bool = True) -> dict[str, Any]:

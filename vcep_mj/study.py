@@ -16,30 +16,24 @@ per env step (`vcep_mj.training.train_lockstep`). On the default 64-64 networks 
 throughput of one seed at a time (`scripts/bench_lockstep.py`), and each agent computes exactly what
 it would alone: `tests/test_training.py` checks that bit for bit.
 
-Each job writes one JSON file into `<study>/jobs/` atomically; a study that is started again skips
-the jobs already done. A group that fails is retried once, then each of its jobs is reported with
-the error: the report lists them, nothing is dropped silently.
+This module is what decides a job's numbers, and is part of the code fingerprint stored with
+every result; how jobs are run (local processes, Ray) is `vcep_mj.backends`, reading the results
+is `vcep_mj.results`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
-import os
 import time
-import traceback
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from vcep_mj.config import Config
 
 PAPER_BUDGETS = (100, 500, 1000, 1500, 2000)
 # The files whose contents decide a job's numbers; a finished job is reused only under the same ones.
+# (vcep_mj/backends.py and vcep_mj/results.py run and read jobs: they are not among them.)
 _CODE_FILES = (
     "env.py",
     "layouts.py",
@@ -110,7 +104,7 @@ def plan(variants: list[str], seeds: list[int], budgets: list[int], overrides: d
         if "other" in variants:
             for b in budgets:
                 half = b // 2
-                start = None if half < 1 else str(_checkpoint_path(study_dir, "nature", seed, half))
+                start = None if half < 1 else str(checkpoint_path(study_dir, "nature", seed, half))
                 jobs.append(
                     Job(
                         f"other_b{b}_seed{seed}",
@@ -127,7 +121,7 @@ def plan(variants: list[str], seeds: list[int], budgets: list[int], overrides: d
     return jobs
 
 
-def _checkpoint_path(study_dir: Path, variant: str, seed: int, episode: int) -> Path:
+def checkpoint_path(study_dir: Path, variant: str, seed: int, episode: int) -> Path:
     return Path(study_dir) / "checkpoints" / f"{variant}_seed{seed}_episode{episode:06d}.pt"
 
 
@@ -202,7 +196,7 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
         for key, value in zip(keys, values, strict=True):
             curves[k][key].append(value)
         if s.episode in job.checkpoint_at:
-            path = _checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
+            path = checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
             path.parent.mkdir(parents=True, exist_ok=True)
             agent.save(path)
         if s.episode in job.eval_at:
@@ -210,7 +204,14 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
                 layout: evaluate(e, agent.act, cfgs[k].eval_episodes, cfgs[k].seed) for layout, e in eval_envs.items()
             }
 
-    train_lockstep(envs, agents, first, last, on_episode)
+    label = jobs[0].job_id if len(jobs) == 1 else f"{jobs[0].job_id} and {len(jobs) - 1} more seeds"
+
+    def on_episode_with_progress(k: int, s) -> None:
+        on_episode(k, s)
+        if k == 0 and (s.episode % 100 == 0 or s.episode == last):
+            print(f"  {label}: episode {s.episode} of {first}..{last}, {time.perf_counter() - t0:.0f} s", flush=True)
+
+    train_lockstep(envs, agents, first, last, on_episode_with_progress)
     wall = time.perf_counter() - t0
     ids = [j.job_id for j in jobs]
     return [
@@ -225,202 +226,3 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
         }
         for k, job in enumerate(jobs)
     ]
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, allow_nan=True))
-    os.replace(tmp, path)
-
-
-class LocalBackend:
-    """`spawn` worker processes, one per core by default (MuJoCo's GL contexts must not be forked)."""
-
-    def __init__(self, workers: int | None = None) -> None:
-        self.workers = workers or os.cpu_count() or 1
-
-    def run(
-        self, groups: list[list[Job]], study_dir: Path, on_done: Callable[[str, dict | None, str | None], None]
-    ) -> None:
-        import multiprocessing as mp
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-        pending = dict(enumerate(groups))
-        attempts: dict[int, int] = {}
-        with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn")) as pool:
-            running: dict[Any, int] = {}
-
-            def launch() -> None:
-                for g in sorted((g for g in pending if _ready(pending[g])), key=lambda g: -group_work(pending[g])):
-                    attempts[g] = attempts.get(g, 0) + 1
-                    group = [dataclasses.asdict(j) for j in pending.pop(g)]
-                    running[pool.submit(run_group, group, str(study_dir))] = g
-
-            launch()
-            while running:
-                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
-                for future in done:
-                    g = running.pop(future)
-                    try:
-                        for result in future.result():
-                            on_done(result["job"]["job_id"], result, None)
-                    except Exception as err:  # retried once, then reported
-                        message = "".join(traceback.format_exception_only(type(err), err)).strip()
-                        if attempts[g] < 2:
-                            pending[g] = groups[g]
-                        else:
-                            for job in groups[g]:
-                                on_done(job.job_id, None, message)
-                launch()
-            _never_started(pending, on_done)
-
-
-def _ready(group: list[Job]) -> bool:
-    """Whether the nature checkpoints a group branches from exist yet."""
-    return all(j.start_checkpoint is None or Path(j.start_checkpoint).exists() for j in group)
-
-
-def _never_started(pending: dict[int, list[Job]], on_done) -> None:
-    for group in pending.values():
-        for job in group:
-            on_done(job.job_id, None, "not run: the nature checkpoint it branches from was not written")
-
-
-class RayBackend:
-    """The same groups as Ray tasks on a cluster (`ray start --head`; `--address <head>:6379`)."""
-
-    def __init__(self, address: str | None = None, num_cpus: int | None = None) -> None:
-        self.address, self.num_cpus = address, num_cpus
-
-    def run(self, groups: list[list[Job]], study_dir: Path, on_done) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise RuntimeError("the ray backend needs Ray: pip install -e '.[ray]'") from None
-        if not ray.is_initialized():
-            if self.address:
-                ray.init(address=self.address)
-            else:
-                ray.init(num_cpus=self.num_cpus)
-        remote = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=True)(run_group)
-        pending = dict(enumerate(groups))
-        running: dict[Any, int] = {}
-        while pending or running:
-            for g in sorted((g for g in pending if _ready(pending[g])), key=lambda g: -group_work(pending[g])):
-                running[remote.remote([dataclasses.asdict(j) for j in pending.pop(g)], str(study_dir))] = g
-            if not running:
-                _never_started(pending, on_done)
-                return
-            done, _ = ray.wait(list(running), num_returns=1)
-            g = running.pop(done[0])
-            try:
-                for result in ray.get(done[0]):
-                    on_done(result["job"]["job_id"], result, None)
-            except Exception as err:
-                for job in groups[g]:
-                    on_done(job.job_id, None, f"{type(err).__name__}: {err}")
-
-
-def _definition(job: dict) -> dict:
-    """What decides a job's numbers (not where its start checkpoint happens to be stored)."""
-    return {k: v for k, v in job.items() if k != "start_checkpoint"}
-
-
-def load_done(study_dir: Path, jobs: list[Job], log: Callable[[str], None] = print) -> dict[str, dict]:
-    """Results of the jobs that have finished under the current code and the same job definition;
-    a result from other code or another definition is reported and not used."""
-    job_dir = Path(study_dir) / "jobs"
-    code = code_fingerprint()
-    done = {}
-    for job in jobs:
-        path = job_dir / f"{job.job_id}.json"
-        if not path.exists():
-            continue
-        result = json.loads(path.read_text())
-        if result.get("code") != code:
-            log(f"{job.job_id}: result from other code ({result.get('code')} != {code}); it will be run again")
-        elif _definition(result["job"]) != _definition(dataclasses.asdict(job)):
-            log(f"{job.job_id}: result of another job definition (other overrides?); it will be run again")
-        else:
-            done[job.job_id] = result
-    return done
-
-
-def run_study(
-    study_dir: Path,
-    jobs: list[Job],
-    backend,
-    log: Callable[[str], None] = print,
-    group_size: int = 1,
-) -> tuple[dict[str, dict], dict[str, str]]:
-    """Run the jobs not already done, in groups of up to `group_size` seeds trained in lockstep;
-    returns (results by job id, errors by job id)."""
-    job_dir = Path(study_dir) / "jobs"
-    job_dir.mkdir(parents=True, exist_ok=True)
-    results: dict[str, dict] = load_done(study_dir, jobs, log)
-    errors: dict[str, str] = {}
-    todo = [job for job in jobs if job.job_id not in results]
-    if results:
-        log(f"{len(results)} jobs already done, {len(todo)} to run")
-    t0 = time.perf_counter()
-
-    def on_done(job_id: str, result: dict | None, error: str | None) -> None:
-        if result is not None:
-            _write_json(job_dir / f"{job_id}.json", result)
-            results[job_id] = result
-            log(
-                f"[{len(results)}/{len(jobs)}] {job_id}: {result['wall_s']:.0f} s "
-                f"(group of {len(result.get('group', [job_id]))}), "
-                f"{result['env_steps']} steps ({time.perf_counter() - t0:.0f} s in all)"
-            )
-        else:
-            errors[job_id] = error or "unknown error"
-            log(f"FAILED {job_id}: {error}")
-
-    if todo:
-        backend.run(group_jobs(todo, group_size), Path(study_dir), on_done)
-    return results, errors
-
-
-# ----------------------------------------------------------------------------------- analysis
-def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], budgets: list[int]) -> dict:
-    """Per (variant, budget): training curves (seeds x episodes) and final evaluations per seed."""
-    out: dict[str, dict] = {}
-    for variant in variants:
-        for b in sorted(budgets):
-            curves, capacities, evals = [], [], []
-            for seed in seeds:
-                if variant == "other":
-                    branch = results.get(f"other_b{b}_seed{seed}")
-                    chain = results.get(f"nature_seed{seed}")
-                    if branch is None or (branch["job"]["first_episode"] > 1 and chain is None):
-                        continue
-                    prefix = b // 2 if branch["job"]["first_episode"] > 1 else 0
-                    ret = (chain["curve"]["return"][:prefix] if prefix else []) + branch["curve"]["return"]
-                    cap = (chain["curve"]["capacity"][:prefix] if prefix else []) + branch["curve"]["capacity"]
-                    ev = branch["evals"][str(b)]
-                else:
-                    chain = results.get(f"{variant}_seed{seed}")
-                    if chain is None:
-                        continue
-                    ret, cap = chain["curve"]["return"][:b], chain["curve"]["capacity"][:b]
-                    ev = chain["evals"][str(b)]
-                curves.append(ret)
-                capacities.append(cap)
-                evals.append({"seed": seed, **ev})
-            out[f"{variant}/{b}"] = {"returns": np.array(curves), "capacity": np.array(capacities), "evals": evals}
-    return out
-
-
-METRICS = ("success_rate", "return", "collisions", "spl")
-
-
-def score_matrix(evals: list[dict], layouts: tuple[str, ...], metric: str) -> np.ndarray:
-    """(seeds, layouts) matrix of one evaluation metric."""
-    return np.array([[e[layout][metric] for layout in layouts] for e in evals], dtype=np.float64)
-
-
-def fmt_ci(est: float, lo: float, hi: float, digits: int = 2) -> str:
-    if any(math.isnan(v) for v in (est, lo, hi)):
-        return "n/a"
-    return f"{est:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
