@@ -11,8 +11,9 @@ per budget (reward per episode, smoothed, mean and 95% t-interval over seeds), a
 `results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
 CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
 machine, versions and the command. `--report docs/RESULTS.md` also writes the report there.
-Started again, a study skips the jobs it has finished (`jobs/*.json`). See `vcep_mj.study` for the
-work plan.
+Started again, a study skips the jobs it has finished (`jobs/*.json`). Seeds of the same job train
+together in one worker, `--group-size` at a time, in lockstep (`vcep_mj.training.train_lockstep`:
+each seed computes what it would alone). See `vcep_mj.study` for the work plan.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports 
 # isort: split
 import argparse
 import csv
+import json
 import os
 import platform
 import shlex
@@ -36,7 +38,7 @@ from vcep_mj.backends import LocalBackend, RayBackend, load_done, run_study
 from vcep_mj.buffer import VARIANTS
 from vcep_mj.results import METRICS, assemble, fmt_ci, score_matrix
 from vcep_mj.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
-from vcep_mj.study import EVAL_LAYOUTS, PAPER_BUDGETS, plan
+from vcep_mj.study import EVAL_LAYOUTS, PAPER_BUDGETS, code_fingerprint, plan
 
 QUICK = {
     "seeds": 2,
@@ -115,6 +117,38 @@ def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
     return out
 
 
+def training_reward(data: dict, variant: str, budget: int) -> np.ndarray:
+    """(seeds, 1): reward per training episode averaged over the budget's episodes, exploration
+    noise included: the paper's cumulative reward (its Figs. 3 to 7), divided by the budget."""
+    curves = data[f"{variant}/{budget}"]["returns"]
+    return curves.mean(axis=1, keepdims=True) if curves.size else np.empty((0, 1))
+
+
+def training_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> tuple[dict, list[str]]:
+    """The paper's measure per variant and budget: CSV columns by (variant, budget), Markdown lines."""
+    columns: dict[tuple[str, int], dict] = {}
+    lines = [
+        "| variant | budget | seeds | reward per training episode | P(vcep > this), training reward |",
+        "|---|---|---|---|---|",
+    ]
+    for b in budgets:
+        vcep = training_reward(data, "vcep", b) if "vcep" in variants else np.empty((0, 1))
+        for v in variants:
+            scores = training_reward(data, v, b)
+            if not len(scores):
+                continue
+            est, lo, hi = stratified_bootstrap_ci(scores, iqm, reps=reps)
+            col = {"train_reward": est, "train_reward_lo": lo, "train_reward_hi": hi}
+            poi = ""
+            if v != "vcep" and len(vcep):
+                p, plo, phi = probability_of_improvement(vcep, scores, reps=reps)
+                col.update({"p_vcep_better_train": p, "p_vcep_better_train_lo": plo, "p_vcep_better_train_hi": phi})
+                poi = fmt_ci(p, plo, phi)
+            columns[(v, b)] = col
+            lines.append(f"| DDPG-{v} | {b} | {len(scores)} | {fmt_ci(est, lo, hi)} | {poi} |")
+    return columns, lines
+
+
 def tables(
     data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int, baseline: list[dict]
 ):
@@ -151,13 +185,14 @@ def tables(
     return rows, lines
 
 
-def verdict(data: dict, budgets: list[int], layouts: tuple[str, ...], reps: int) -> list[str]:
-    """Plain sentences: does vcep beat each of the others, budget by budget?"""
+def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
+    """Plain sentences: does vcep beat each of the others, budget by budget? `scores(variant,
+    budget)` gives a (seeds, tasks) matrix."""
     out = []
     for b in budgets:
-        v = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return")
+        v = scores("vcep", b)
         for other in ("nature", "other"):
-            o = score_matrix(data[f"{other}/{b}"]["evals"], layouts, "return")
+            o = scores(other, b)
             if not len(v) or not len(o):
                 continue
             p, lo, hi = probability_of_improvement(v, o, reps=reps)
@@ -168,6 +203,23 @@ def verdict(data: dict, budgets: list[int], layouts: tuple[str, ...], reps: int)
             else:
                 word = "not distinguishable from"
             out.append(f"- {b} episodes: vcep is {word} {other} (P(vcep > {other}) = {fmt_ci(p, lo, hi)}).")
+    return out
+
+
+def invocation_lines(log_path: Path) -> list[str]:
+    """The recorded invocations that computed jobs under the current code, one line each."""
+    if not log_path.exists():
+        return []
+    code, out = code_fingerprint(), []
+    for line in log_path.read_text().splitlines():
+        r = json.loads(line)
+        if r.get("code") != code:
+            continue
+        note = f" ({r['source']})" if r.get("source") else ""
+        out.append(
+            f"- Computed by: {r['date']}, `{r['command']}`: {r['jobs_run']} jobs in {r['wall_min']} min on "
+            f"{r['workers']} workers, groups of up to {r['group_size']} seeds ({r['machine']}){note}."
+        )
     return out
 
 
@@ -215,12 +267,32 @@ def main() -> int:
     else:
         results, errors = run_study(out, jobs, backend, group_size=args.group_size)
     wall = time.perf_counter() - t0
+    command = "python scripts/compare.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    log_path = out / "jobs" / "invocations.jsonl"
+    if len(results) > already:  # this invocation computed jobs: record how long it took
+        record = {
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "command": command.strip(),
+            "jobs_run": len(results) - already,
+            "wall_min": round(wall / 60, 1),
+            "workers": getattr(backend, "workers", "Ray"),
+            "group_size": args.group_size,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "code": code_fingerprint(),
+        }
+        with open(log_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
 
     data = assemble(results, args.variants, seeds, budgets)
     figs = figures(data, args.variants, budgets, out)
     held_out = tuple(lay for lay in EVAL_LAYOUTS if lay.startswith("heldout_"))
     baseline = baseline_evals(seeds, overrides)
     rows_train, md_train = tables(data, args.variants, budgets, ("default",), args.bootstrap_reps, baseline)
+    curve_columns, md_curve = training_table(data, args.variants, budgets, args.bootstrap_reps)
+    for row in rows_train:
+        row.update(curve_columns.get((row["variant"], row["budget"]), {}))
     rows_held, md_held = tables(data, args.variants, budgets, held_out, args.bootstrap_reps, baseline)
     with open(out / "results.csv", "w", newline="") as f:
         fields = sorted(
@@ -236,7 +308,6 @@ def main() -> int:
 
     # A group's jobs ran together in one process: count each group's wall time once.
     group_walls = list({tuple(r.get("group", [k])): r["wall_s"] for k, r in results.items()}.values())
-    command = "python scripts/compare.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     lines = [
         "# The paper's comparison, with seeds and confidence intervals",
         "",
@@ -253,6 +324,7 @@ def main() -> int:
         f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
         f"of worker time (per group {min(group_walls, default=0):.0f} to {max(group_walls, default=0):.0f} s), "
         f"{sum(group_walls) / 60 / (os.cpu_count() or 1):.1f} min on this machine's {os.cpu_count()} cores at best.",
+        *invocation_lines(log_path),
         f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
         "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
         "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
@@ -263,9 +335,18 @@ def main() -> int:
     ]
     if errors:
         lines += ["## Failed jobs", ""] + [f"- `{k}`: {v}" for k, v in sorted(errors.items())] + [""]
+
+    def eval_return(v: str, b: int) -> np.ndarray:
+        return score_matrix(data[f"{v}/{b}"]["evals"], ("default",), "return")
+
+    none = ["- (needs vcep and another variant)"]
     lines += ["## Verdict on the paper's claim (training layout)", ""]
-    lines += verdict(data, budgets, ("default",), args.bootstrap_reps) or ["- (needs vcep and another variant)"]
-    lines += ["", "## Training layout (`default`)", ""] + md_train
+    lines += ["The paper's measure: reward earned over the budget's training episodes (exploration on).", ""]
+    lines += verdict(data, budgets, lambda v, b: training_reward(data, v, b), args.bootstrap_reps) or none
+    lines += ["", "What was learned: return of the final deterministic evaluation.", ""]
+    lines += verdict(data, budgets, eval_return, args.bootstrap_reps) or none
+    lines += ["", "## Reward during training (the paper's measure)", ""] + md_curve
+    lines += ["", "## Training layout (`default`), final deterministic evaluation", ""] + md_train
     lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     report = "\n".join(lines) + "\n"
