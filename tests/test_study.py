@@ -92,8 +92,13 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     assert "Verdict" in report and "(r_figures/reward_6.png)" in report and "cores" in report
     assert (tmp_path / "r_figures" / "capacity.png").stat().st_size > 0
     # Started again, the study does no work twice.
+    assert "Reward during training (the paper's measure)" in report and "Computed by:" in report
+    assert {"train_reward", "p_vcep_better_train"} <= set(rows[0])
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
+    # Only the invocation that computed jobs is recorded, and the second report still names it.
+    assert len((out / "jobs" / "invocations.jsonl").read_text().splitlines()) == 1
+    assert "Computed by:" in (out / "results.md").read_text()
 
 
 def test_ray_backend_equals_local_backend(tmp_path):
