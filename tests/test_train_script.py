@@ -297,3 +297,26 @@ def test_resume_with_checkpoint_of_other_shapes_is_refused(tmp_path):
     DDPG(8, 2, Config(seed=0)).save(tmp_path / "s" / "checkpoints" / "last.pt")
     r = _run(["--resume", str(tmp_path / "s")])
     assert r.returncode == 2 and "observations of size 8, the env has 6" in r.stderr
+
+
+def test_background_video_writer_keeps_order_and_reports_errors(tmp_path):
+    import numpy as np
+
+    from vcep_mj.recording import _BackgroundWriter
+
+    frames = [np.full((32, 48, 3), 40 * i, dtype=np.uint8) for i in range(6)]
+    writer = _BackgroundWriter(imageio.get_writer(tmp_path / "ok.mp4", fps=10, macro_block_size=16), max_frames=2)
+    for f in frames:
+        writer.append_data(f)
+    writer.close()
+    written = [float(f.mean()) for f in imageio.get_reader(tmp_path / "ok.mp4")]
+    assert len(written) == 6 and written == sorted(written)  # all frames, in order (brightness rises)
+    # A frame the encoder refuses (another size) fails in the thread and is raised in the caller.
+    bad = _BackgroundWriter(imageio.get_writer(tmp_path / "bad.mp4", fps=10, macro_block_size=16))
+    bad.append_data(frames[0])
+    bad.append_data(np.zeros((16, 16, 3), dtype=np.uint8))
+    with pytest.raises(Exception, match="size"):
+        for f in frames:  # raised by a later append_data or by close
+            bad.append_data(f)
+        bad.close()
+    bad.close()  # idempotent: finishes the thread and the ffmpeg process if append_data raised

@@ -23,6 +23,8 @@ import base64
 import json
 import math
 import os
+import queue
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +149,42 @@ def clean_partials(folder: str | Path) -> list[Path]:
     return removed
 
 
+class _BackgroundWriter:
+    """An imageio writer fed by a thread. The ffmpeg pipe takes a frame (0.9 MB at 640x480) only as
+    fast as the encoder reads it; written from the training thread, each frame would wait for it.
+    Frames are queued (at most `max_frames`, so memory stays bounded) and written in order; an
+    error in the thread is raised by the next `append_data` or by `close`."""
+
+    def __init__(self, writer: Any, max_frames: int = 32) -> None:
+        self._writer = writer
+        self._queue: queue.Queue = queue.Queue(maxsize=max_frames)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mp4-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (frame := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._writer.append_data(frame)
+                except BaseException as err:  # handed to the recording thread
+                    self._error = err
+
+    def append_data(self, frame: np.ndarray) -> None:
+        if self._error is not None:
+            raise self._error
+        self._queue.put(frame)  # the renderer returns a new array per frame: no copy needed
+
+    def close(self) -> None:
+        """Write what is queued, close the writer (idempotent); raise the thread's error if any."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+            self._writer.close()
+            if self._error is not None:
+                raise self._error
+
+
 class EpisodeRecorder:
     """Records one episode to `<stem>.mp4` and/or `<stem>.mcap`; use as the env step hook.
 
@@ -204,15 +242,17 @@ class EpisodeRecorder:
     def _open(self, base: Any) -> None:
         self._dt_ns = int(round(base.control_dt * 1e9))
         if self.video_path is not None:
-            self._video = imageio.get_writer(
-                _partial(self.video_path),
-                format="FFMPEG",
-                fps=base.metadata["render_fps"],
-                codec="libx264",
-                pixelformat="yuv420p",
-                macro_block_size=16,
-                quality=7,
-                ffmpeg_params=["-preset", "ultrafast"],
+            self._video = _BackgroundWriter(
+                imageio.get_writer(
+                    _partial(self.video_path),
+                    format="FFMPEG",
+                    fps=base.metadata["render_fps"],
+                    codec="libx264",
+                    pixelformat="yuv420p",
+                    macro_block_size=16,
+                    quality=7,
+                    ffmpeg_params=["-preset", "ultrafast"],
+                )
             )
         if self.mcap_path is not None:
             self._mcap_file = open(_partial(self.mcap_path), "wb")  # noqa: SIM115 (closed in close())
