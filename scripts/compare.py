@@ -206,6 +206,25 @@ def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
     return out
 
 
+def wall_table(results: dict[str, dict]) -> list[str]:
+    """One row per group of seeds trained together (a job alone is a group of one)."""
+    groups: dict[tuple, list[dict]] = {}
+    for job_id, r in results.items():
+        groups.setdefault(tuple(r.get("group", [job_id])), []).append(r)
+    lines = [
+        "Seeds of one job trained together in one worker process share its wall time.",
+        "",
+        "| jobs | episodes each | env steps | wall time (s) |",
+        "|---|---|---|---|",
+    ]
+    for ids, rs in sorted(groups.items(), key=lambda g: -g[1][0]["wall_s"]):
+        job = rs[0]["job"]
+        name = ids[0] if len(ids) == 1 else f"{ids[0]} ... {ids[-1]} ({len(ids)} seeds)"
+        episodes = job["last_episode"] - job["first_episode"] + 1
+        lines.append(f"| {name} | {episodes} | {sum(r['env_steps'] for r in rs):,} | {rs[0]['wall_s']:.0f} |")
+    return lines
+
+
 def invocation_lines(log_path: Path) -> list[str]:
     """The recorded invocations that computed jobs under the current code, one line each."""
     if not log_path.exists():
@@ -348,6 +367,7 @@ def main() -> int:
     lines += ["", "## Reward during training (the paper's measure)", ""] + md_curve
     lines += ["", "## Training layout (`default`), final deterministic evaluation", ""] + md_train
     lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
+    lines += ["", "## Wall time per run", ""] + wall_table(results)
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     report = "\n".join(lines) + "\n"
     (out / "results.md").write_text(report)
