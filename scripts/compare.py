@@ -206,11 +206,17 @@ def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
     return out
 
 
-def wall_table(results: dict[str, dict]) -> list[str]:
-    """One row per group of seeds trained together (a job alone is a group of one)."""
+def result_groups(results: dict[str, dict]) -> dict[tuple, list[dict]]:
+    """Results by the group of seeds that trained together (a job alone is a group of one); a
+    group's jobs share its wall time."""
     groups: dict[tuple, list[dict]] = {}
     for job_id, r in results.items():
         groups.setdefault(tuple(r.get("group", [job_id])), []).append(r)
+    return groups
+
+
+def wall_table(groups: dict[tuple, list[dict]]) -> list[str]:
+    """One row per group of seeds trained together."""
     lines = [
         "Seeds of one job trained together in one worker process share its wall time.",
         "",
@@ -325,8 +331,8 @@ def main() -> int:
     import mujoco
     import torch
 
-    # A group's jobs ran together in one process: count each group's wall time once.
-    group_walls = list({tuple(r.get("group", [k])): r["wall_s"] for k, r in results.items()}.values())
+    groups = result_groups(results)
+    group_walls = [rs[0]["wall_s"] for rs in groups.values()]  # each group's wall time once
     lines = [
         "# The paper's comparison, with seeds and confidence intervals",
         "",
@@ -367,7 +373,7 @@ def main() -> int:
     lines += ["", "## Reward during training (the paper's measure)", ""] + md_curve
     lines += ["", "## Training layout (`default`), final deterministic evaluation", ""] + md_train
     lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
-    lines += ["", "## Wall time per run", ""] + wall_table(results)
+    lines += ["", "## Wall time per run", ""] + wall_table(groups)
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     report = "\n".join(lines) + "\n"
     (out / "results.md").write_text(report)

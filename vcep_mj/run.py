@@ -97,9 +97,7 @@ def truncate_csv(path: Path, last_episode: int) -> None:
 class Run:
     """Owns a run folder. `Run.create(...)` for a new run, `Run.resume(...)` to continue one."""
 
-    def __init__(
-        self, run_dir: Path, cfg: Config, agent: DDPG, start_episode: int, log=print, env: gym.Env | None = None
-    ) -> None:
+    def __init__(self, run_dir: Path, cfg: Config, agent: DDPG, env: gym.Env, start_episode: int, log=print) -> None:
         self.dir, self.cfg, self.agent, self.start_episode, self.log = run_dir, cfg, agent, start_episode, log
         self.ckpt_dir = run_dir / "checkpoints"
         self.video_dir = run_dir / "videos"
@@ -111,7 +109,7 @@ class Run:
             if not ok:
                 self.videos = False
                 self.log(f"note: videos and MCAP camera frames are off: no OpenGL for offscreen rendering ({reason})")
-        self.env = env if env is not None else make_env(cfg)
+        self.env = env  # the training env: `create` and `resume` make it (and read the agent's sizes from it)
         render = "rgb_array" if self.videos else None
         self.eval_envs = {
             layout: make_env(cfg, layout=layout, render_mode=render, width=cfg.video_width, height=cfg.video_height)
@@ -135,7 +133,7 @@ class Run:
         torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)  # the training env, also read for the agent's sizes
         agent = DDPG(env.observation_space.shape[0], env.action_space.shape[0], cfg)
-        run = cls(run_dir, cfg, agent, start_episode=1, log=log, env=env)
+        run = cls(run_dir, cfg, agent, env, start_episode=1, log=log)
         run._write_baseline()
         return run
 
@@ -163,7 +161,7 @@ class Run:
         truncate_csv(run_dir / "eval.csv", done)
         for p in clean_partials(run_dir):
             log(f"removed half-written {p.name}")
-        return cls(run_dir, cfg, agent, start_episode=done + 1, log=log, env=env)
+        return cls(run_dir, cfg, agent, env, start_episode=done + 1, log=log)
 
     # ------------------------------------------------------------------------------ training
     def train(self, progress: bool = True) -> dict[str, Any]:
