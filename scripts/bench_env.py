@@ -11,17 +11,14 @@ free-running `mj_step` loop on the same model for reference, and rendered frames
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
 import argparse
 import os
 import platform
 import time
 
-import mujoco
 import numpy as np
 
+from vcep_mj._mj import mujoco
 from vcep_mj.env import PathPlanningEnv
 
 

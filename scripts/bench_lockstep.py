@@ -4,15 +4,12 @@
 
 Both sides train the default config (64-64 networks, batch 64, one gradient step per env step) on
 the default layout for the same episodes of the same seeds, one torch thread. Reported: env steps/s
-summed over agents, and the ratio. `vcep_mj.study` uses lockstep groups (`--group-size` of
+summed over agents, and the ratio. `vcep_mj.study` trains lockstep groups (`--group-size` of
 scripts/compare.py); tests/test_training.py checks that a seed in a group computes what it does alone.
 """
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
 import argparse
 import os
 import platform
@@ -22,24 +19,23 @@ import torch
 
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
-from vcep_mj.training import make_env, train_episode, train_lockstep
+from vcep_mj.training import make_env, train_episodes
 
 
 def alone(cfgs: list[Config], episodes: int) -> float:
     steps, t0 = 0, time.perf_counter()
     for cfg in cfgs:
-        env, agent = make_env(cfg), DDPG(6, 1, cfg)
-        for e in range(1, episodes + 1):
-            train_episode(env, agent, e)
+        agent = DDPG(6, 1, cfg)
+        train_episodes(make_env(cfg), agent, 1, episodes)
         steps += agent.env_steps
     return steps / (time.perf_counter() - t0)
 
 
 def together(cfgs: list[Config], episodes: int) -> float:
     t0 = time.perf_counter()
-    agents = [DDPG(6, 1, cfg) for cfg in cfgs]
-    train_lockstep([make_env(cfg) for cfg in cfgs], agents, 1, episodes)
-    return sum(a.env_steps for a in agents) / (time.perf_counter() - t0)
+    agent = DDPG(6, 1, cfgs)  # K agents, stacked
+    train_episodes([make_env(cfg) for cfg in cfgs], agent, 1, episodes)
+    return sum(m.env_steps for m in agent.members) / (time.perf_counter() - t0)
 
 
 def main() -> None:

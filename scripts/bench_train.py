@@ -13,9 +13,6 @@ The recording cost: `scripts/train.py`-style runs (vcep variant) with evaluation
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
 import argparse
 import os
 import platform
@@ -100,14 +97,13 @@ def recording_cost(episodes: int, eval_every: int) -> tuple[float, float]:
 
 
 def _eval_without_recording(run):
-    from vcep_mj.run import EVAL_FIELDS, append_csv_row
     from vcep_mj.training import evaluate
 
     def _evaluate(episode, tb):
         out = {}
         for layout, env in run.eval_envs.items():
-            s = evaluate(env, run.agent.act, run.cfg.eval_episodes, run.cfg.seed)
-            append_csv_row(run.dir / "eval.csv", EVAL_FIELDS, {"episode": episode, "layout": layout, **s})
+            s = evaluate(env, run.agent.policy(), run.cfg.eval_episodes, run.cfg.seed)
+            run.folder.append_eval(episode, layout, s)
             out[layout] = s
         return out
 

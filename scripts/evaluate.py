@@ -11,12 +11,7 @@ on the same episodes, unless `--no-baseline`. Exit code 2 on bad input.
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
-
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -24,8 +19,8 @@ from vcep_mj.baseline import ScriptedPolicy
 from vcep_mj.cli import fail
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
+from vcep_mj.fileio import atomic_write_json
 from vcep_mj.recording import EpisodeRecorder, gl_available
-from vcep_mj.run import atomic_write_text
 from vcep_mj.training import episode_seed, make_env, run_episode, summarize
 
 
@@ -98,11 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: mp4 off, no OpenGL for offscreen rendering ({reason})")
     summaries = []
     if agent is not None:
-        summaries.append(evaluate_policy("ddpg", agent.act, lambda: None, cfg, args, out, video))
+        summaries.append(evaluate_policy("ddpg", agent.policy(), lambda: None, cfg, args, out, video))
     if agent is None or not args.no_baseline:
         policy = ScriptedPolicy()
         summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video))
-    atomic_write_text(out / f"summary_{args.layout}.json", json.dumps(summaries, indent=2) + "\n")
+    atomic_write_json(out / f"summary_{args.layout}.json", summaries)
     print(f"wrote {out / f'summary_{args.layout}.json'}")
     return 0
 

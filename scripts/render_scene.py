@@ -5,10 +5,6 @@ python scripts/render_scene.py --out docs/scene.png
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
-
 import argparse
 from pathlib import Path
 

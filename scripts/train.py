@@ -10,17 +10,13 @@ recording in progress and prints how to resume. Exit code 2 on bad input.
 
 from __future__ import annotations
 
-import vcep_mj  # noqa: F401  (first: it sets MUJOCO_GL before anything imports mujoco)
-
-# isort: split
-
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 from vcep_mj.cli import UsageError, add_config_flags, config_from_args, fail, given_flags
+from vcep_mj.errors import VcepError
 from vcep_mj.run import Interrupted, Run
 
 
@@ -45,11 +41,12 @@ def main(argv: list[str] | None = None) -> int:
             run = Run.create(args.out / name, cfg, overwrite=args.overwrite)
             print(f"run folder: {args.out / name}")
         summary = run.train(progress=not args.no_progress)
-    except UsageError as err:
+    except (UsageError, VcepError) as err:
         fail(str(err))
     except Interrupted:
+        print(f"Resume with: python scripts/train.py --resume {run.dir}")
         return 130 if run.stop_signal == "SIGINT" else 143
-    baseline = json.loads((run.dir / "baseline.json").read_text()) if (run.dir / "baseline.json").exists() else {}
+    baseline = run.folder.read_json("baseline.json") or {}
     for layout, s in summary["final_eval"].items():
         print(
             f"final evaluation on {layout}: success {s['success_rate']:.2f}, collisions {s['collisions']:.1f}, "

@@ -12,9 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vcep_mj.backends import LocalBackend, run_study
-from vcep_mj.results import assemble
-from vcep_mj.study import Job, checkpoint_path, group_jobs, plan, run_job
+from vcep_mj.study import Job, LocalBackend, checkpoint_path, group_jobs, plan, run_job, run_study
+from vcep_mj.study.results import assemble
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {"max_episode_steps": 40, "learning_starts": 60, "eval_episodes": 2, "buffer_c0": 100, "batch_size": 16,
@@ -103,7 +102,7 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
 
 def test_ray_backend_equals_local_backend(tmp_path):
     ray = __import__("pytest").importorskip("ray")
-    from vcep_mj.backends import RayBackend
+    from vcep_mj.study import RayBackend
 
     jobs_local = plan(["nature", "other", "vcep"], [0], [4], TINY, tmp_path / "local")
     local, errors = run_study(tmp_path / "local", jobs_local, LocalBackend(workers=2), log=lambda *_: None)

@@ -1,4 +1,4 @@
-"""Lockstep training: K agents trained together compute exactly what each computes alone."""
+"""Lockstep training: K agents stacked in one DDPG compute exactly what each computes alone."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import torch
 
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
-from vcep_mj.training import make_env, train_episode, train_lockstep
+from vcep_mj.training import make_env, train_episode, train_episodes
 
 # Short episodes, the default 64-64 networks (so the stacked matrix products are the real ones).
 SHORT = dict(max_episode_steps=30, learning_starts=40, batch_size=16, buffer_c0=100, start_noise_m=0.1)
@@ -19,21 +19,35 @@ def _alone(cfg: Config, episodes: int) -> tuple[DDPG, list]:
     return agent, [train_episode(env, agent, e) for e in range(1, episodes + 1)]
 
 
-def _together(cfgs: list[Config], episodes: int) -> tuple[list[DDPG], dict]:
+def _together(cfgs: list[Config], episodes: int) -> tuple[DDPG, dict]:
     envs = [make_env(c) for c in cfgs]
-    agents = [DDPG(6, 1, c) for c in cfgs]
+    agent = DDPG(6, 1, cfgs)
     stats: dict[int, list] = {k: [] for k in range(len(cfgs))}
-    train_lockstep(envs, agents, 1, episodes, lambda k, s: stats[k].append(s))
-    return agents, stats
+    train_episodes(envs, agent, 1, episodes, lambda k, s: stats[k].append(s))
+    return agent, stats
 
 
-def _same_agent(a: DDPG, b: DDPG) -> None:
+def _same_agent(stack: DDPG, k: int, alone: DDPG) -> None:
+    """Agent k of `stack` equals the K = 1 learner `alone`: rows, optimiser state, counters, RNGs, and
+    the checkpoint it writes."""
     for net in ("actor", "critic", "actor_target", "critic_target"):
-        assert torch.equal(getattr(a, net).flat, getattr(b, net).flat), net
+        assert torch.equal(getattr(stack, net).flat[k : k + 1], getattr(alone, net).flat), net
     for opt in ("actor_opt", "critic_opt"):
-        assert torch.equal(getattr(a, opt).m, getattr(b, opt).m) and getattr(a, opt).t == getattr(b, opt).t
-    assert (a.env_steps, a.updates, a.episode, len(a.buffer)) == (b.env_steps, b.updates, b.episode, len(b.buffer))
-    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+        a, b = getattr(stack, opt), getattr(alone, opt)
+        assert torch.equal(a.m[k : k + 1], b.m) and torch.equal(a.v[k : k + 1], b.v) and a.steps[k] == b.steps[0]
+    m, one = stack.members[k], alone.only
+    assert (m.env_steps, m.updates, m.episode, len(m.buffer)) == (
+        one.env_steps,
+        one.updates,
+        one.episode,
+        len(one.buffer),
+    )
+    assert m.rng.bit_generator.state == one.rng.bit_generator.state
+    a, b = stack.state_dict(k), alone.state_dict()
+    assert a.keys() == b.keys()
+    for key in ("actor", "critic", "actor_target", "critic_target"):
+        assert torch.equal(a[key], b[key]), key
+    assert torch.equal(a["buffer"]["rows"], b["buffer"]["rows"]) and a["counters"] == b["counters"]
 
 
 def _rows(stats: list) -> list[tuple]:
@@ -46,13 +60,13 @@ def test_agents_in_lockstep_equal_agents_alone_bit_for_bit():
     for k, cfg in enumerate(cfgs):
         agent, alone = _alone(cfg, 5)
         assert _rows(stats[k]) == _rows(alone), f"seed {cfg.seed}"
-        _same_agent(together[k], agent)
+        _same_agent(together, k, agent)
 
 
 def test_lockstep_with_uneven_episodes_batches_and_warmups():
     # Different episode lengths (so agents leave the stack at different steps and switch to the larger
     # batch of `other` at different steps) and different warm-ups (so only some agents learn at first):
-    # the sub-stack paths of AgentStack.update.
+    # the sub-stack paths of DDPG._update (a group of rows updated apart, then written back).
     cfgs = [
         Config(
             variant="other",
@@ -68,12 +82,33 @@ def test_lockstep_with_uneven_episodes_batches_and_warmups():
         agent, alone = _alone(cfg, 4)
         assert [s.batch_size for s in alone] == [16, 16, 32, 32]
         assert _rows(stats[k]) == _rows(alone), f"seed {cfg.seed}"
-        _same_agent(together[k], agent)
+        _same_agent(together, k, agent)
 
 
 def test_lockstep_rejects_mismatched_inputs():
-    cfgs = [Config(seed=0, **SHORT), Config(seed=1, **{**SHORT, "tau": 0.5})]
+    cfgs = [Config(seed=0, **SHORT), Config(seed=1, **SHORT)]
     with pytest.raises(ValueError, match="one env per agent"):
-        train_lockstep([make_env(cfgs[0])], [DDPG(6, 1, c) for c in cfgs], 1, 2)
+        train_episodes([make_env(cfgs[0])], DDPG(6, 1, cfgs), 1, 2)
     with pytest.raises(ValueError, match="must share tau"):
-        train_lockstep([make_env(c) for c in cfgs], [DDPG(6, 1, c) for c in cfgs], 1, 2)
+        DDPG(6, 1, [cfgs[0], Config(seed=1, **{**SHORT, "tau": 0.5})])
+
+
+def test_a_stack_checkpoint_row_resumes_alone_exactly(tmp_path):
+    # Agent 1 of a stack, saved after 3 episodes and resumed alone, continues as if it had been alone.
+    cfgs = [Config(variant="vcep", seed=s, **SHORT) for s in (7, 8)]
+    envs = [make_env(c) for c in cfgs]
+    stack = DDPG(6, 1, cfgs)
+    train_episodes(envs, stack, 1, 3)
+    stack.save(tmp_path / "row1.pt", k=1)
+    resumed, _ = DDPG.load(tmp_path / "row1.pt")
+    rest = [train_episode(make_env(cfgs[1]), resumed, e) for e in (4, 5)]
+    alone, rows = _alone(cfgs[1], 5)
+    assert _rows(rest) == _rows(rows[3:])
+    _same_agent(resumed, 0, alone)
+
+
+def test_a_single_agent_view_refuses_a_stack():
+    stack = DDPG(6, 1, [Config(seed=0), Config(seed=1)])
+    with pytest.raises(ValueError, match="holds 2 agents"):
+        _ = stack.buffer
+    assert stack.k == 2 and stack.members[1].cfg.seed == 1

@@ -1,17 +1,10 @@
 """vcep-mj: replay-buffer capacity studies for DDPG path planning in MuJoCo.
 
-Importing the package registers the Gymnasium environment ``vcep_mj/PathPlanning-v0``.
+Importing the package registers the Gymnasium environment ``vcep_mj/PathPlanning-v0``; it imports
+neither MuJoCo nor torch (modules that use MuJoCo choose its GL backend first: `vcep_mj._mj`).
 """
 
-import ctypes.util
-import os
-
-# Offscreen rendering through EGL by default (headless machines, CI); MuJoCo reads this when it is
-# first imported. Without libEGL, rendering is disabled instead: `import mujoco` would fail outright.
-if "MUJOCO_GL" not in os.environ:
-    os.environ["MUJOCO_GL"] = "egl" if ctypes.util.find_library("EGL") else "disable"
-
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
 __version__ = "0.1.0"
 

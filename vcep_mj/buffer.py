@@ -15,7 +15,6 @@ each, one float32 row per transition: obs | action | reward | next_obs | termina
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple, Protocol
@@ -24,6 +23,17 @@ import numpy as np
 import torch
 
 VARIANTS = ("nature", "other", "vcep")
+PAPER_C0 = 2000
+"""The paper's initial replay capacity C0."""
+PAPER_CAPACITY_GAMMA = 0.9
+"""The paper's gamma of the vcep law (its discount factor)."""
+
+
+def check_variant(variant: str) -> str:
+    """`variant` if it names a capacity variant, else ValueError listing them."""
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; allowed: {list(VARIANTS)}")
+    return variant
 
 
 # --------------------------------------------------------------------------------- schedules
@@ -49,7 +59,7 @@ def _check_episode(episode: int) -> None:
 class FixedCapacity:
     """DDPG-nature: the capacity is C0 throughout."""
 
-    c0: int = 2000
+    c0: int = PAPER_C0
 
     def __post_init__(self) -> None:
         _check_c0(self.c0)
@@ -70,13 +80,15 @@ class TwoPhaseCapacity:
     the second; their numbers were not found. The batch can grow by `batch_factor` in phase two.
     """
 
-    c0: int = 2000
-    switch_episode: int = 250
+    c0: int = PAPER_C0
+    switch_episode: int | None = None  # required: `make_schedule` puts it at half the budget
     capacity_factor: float = 2.0
     batch_factor: float = 1.0
 
     def __post_init__(self) -> None:
         _check_c0(self.c0)
+        if self.switch_episode is None:
+            raise ValueError("switch_episode is required (make_schedule puts it at half the episode budget)")
         _check_episode(self.switch_episode)
         if not self.capacity_factor >= 1.0:
             raise ValueError(f"capacity_factor must be >= 1, got {self.capacity_factor!r}")
@@ -102,8 +114,8 @@ class LearningCurveCapacity:
     this absolute law. `ceiling` caps the capacity if given.
     """
 
-    c0: int = 2000
-    gamma: float = 0.9
+    c0: int = PAPER_C0
+    gamma: float = PAPER_CAPACITY_GAMMA
     k: float = 1.0
     ceiling: int | None = None
 
@@ -130,26 +142,23 @@ class LearningCurveCapacity:
         return base_batch_size
 
 
-def make_schedule(
-    variant: str,
-    c0: int = 2000,
-    episodes: int = 500,
-    gamma: float = 0.9,
-    k: float = 1.0,
-    ceiling: int | None = None,
-    switch_episode: int | None = None,
-    capacity_factor: float = 2.0,
-    batch_factor: float = 1.0,
-) -> CapacitySchedule:
-    """The schedule of a variant: `nature`, `other` (switch at half the budget by default) or `vcep`."""
+def make_schedule(variant: str, episodes: int | None = None, **params) -> CapacitySchedule:
+    """The schedule of a variant: `nature` (FixedCapacity), `other` (TwoPhaseCapacity) or `vcep`
+    (LearningCurveCapacity). `params` are the fields of that class (`c0`, `gamma`, `k`, `ceiling`;
+    `switch_episode`, `capacity_factor`, `batch_factor`); the ones not given keep the class's
+    defaults, which are the only place those defaults are written. `other` switches at
+    `episodes // 2 + 1` (half the budget) unless `switch_episode` is given."""
+    check_variant(variant)
     if variant == "nature":
-        return FixedCapacity(c0)
-    if variant == "other":
-        switch = switch_episode if switch_episode is not None else max(1, episodes // 2 + 1)
-        return TwoPhaseCapacity(c0, switch, capacity_factor, batch_factor)
+        return FixedCapacity(**{k: v for k, v in params.items() if k == "c0"})
     if variant == "vcep":
-        return LearningCurveCapacity(c0, gamma, k, ceiling)
-    raise ValueError(f"unknown variant {variant!r}; allowed: {list(VARIANTS)}")
+        return LearningCurveCapacity(**{k: v for k, v in params.items() if k in ("c0", "gamma", "k", "ceiling")})
+    keep = {k: v for k, v in params.items() if k in ("c0", "switch_episode", "capacity_factor", "batch_factor")}
+    if keep.get("switch_episode") is None:
+        if episodes is None:
+            raise ValueError("the other variant needs the episode budget (episodes) or a switch_episode")
+        keep["switch_episode"] = max(1, int(episodes) // 2 + 1)
+    return TwoPhaseCapacity(**keep)
 
 
 # ------------------------------------------------------------------------------------ buffer
@@ -359,36 +368,12 @@ class ReplayBuffer:
         self.rng.bit_generator.state = state["rng"]
 
     def save(self, path: str | Path) -> None:
-        """Write the buffer to `path` atomically (temp file, then rename)."""
+        """Write the buffer to `path` atomically (temp file, fsync, rename)."""
+        from vcep_mj.fileio import atomic_torch_save
+
         atomic_torch_save(self.state_dict(), path)
 
     def load(self, path: str | Path) -> None:
-        self.load_state_dict(safe_torch_load(path))
+        from vcep_mj.checkpoint import read_file
 
-
-def atomic_torch_save(obj: object, path: str | Path) -> None:
-    """`torch.save` to a temp file beside `path`, fsync, then rename: readers see old or new, never half."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def safe_torch_load(path: str | Path) -> dict:
-    """`torch.load(weights_only=True)` with a clear ValueError for a missing, corrupt or foreign file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:
-        first_line = (str(err).strip().splitlines() or [""])[0]
-        raise ValueError(
-            f"checkpoint {str(path)!r} is corrupt or not a vcep-mj file: {type(err).__name__}: {first_line}"
-        ) from None
-    if not isinstance(state, dict):
-        raise ValueError(f"checkpoint {str(path)!r} holds a {type(state).__name__}, not a vcep-mj state dict")
-    return state
+        self.load_state_dict(read_file(path))

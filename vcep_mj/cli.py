@@ -1,4 +1,6 @@
-"""Command-line flags generated from `Config`: one flag per field, its docstring as the help."""
+"""The command-line layer: flags generated from `Config` (one flag per field, its docstring as the
+help), and one-line errors with exit code 2. Only scripts import this module; the library raises
+`vcep_mj.errors.VcepError` and the scripts turn it into an exit code here."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from vcep_mj.config import Config
 
 
 class UsageError(Exception):
-    """A bad flag value or run folder: printed as one line, exit code 2."""
+    """A bad flag value: printed as one line, exit code 2."""
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -33,8 +35,26 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _optional_int(text: str) -> int | None:
-    return None if text.lower() in ("none", "") else int(text)
+def _optional(kind: type) -> typing.Callable[[str], object]:
+    """argparse type of an `X | None` field: `none` (or nothing) is None, else `kind(text)`."""
+
+    def parse(text: str) -> object:
+        return None if text.lower() in ("none", "") else kind(text)
+
+    parse.__name__ = f"{kind.__name__} or none"  # argparse names the type in its error message
+    return parse
+
+
+def _flag_kind(hint: object) -> tuple[type, bool]:
+    """(scalar type, optional) of a field's type hint; TypeError for a hint the generator lacks."""
+    args = typing.get_args(hint)
+    if type(None) in args and len(args) == 2:
+        (inner,) = (a for a in args if a is not type(None))
+        kind, _ = _flag_kind(inner)
+        return kind, True
+    if hint in (int, float, str, bool):
+        return hint, False  # type: ignore[return-value]
+    raise TypeError(f"no command-line flag for a field of type {hint!r}")
 
 
 def add_config_flags(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ("extra",)) -> None:
@@ -48,16 +68,18 @@ def add_config_flags(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ("
         default = getattr(defaults, f.name)
         help_text = f"{docs.get(f.name, '')} (default: {default})"
         hint = hints[f.name]
-        if hint is bool:
+        if typing.get_origin(hint) is tuple:  # tuple[X, ...]: one or more values
+            kind, _ = _flag_kind(typing.get_args(hint)[0])
+            parser.add_argument(flag, type=kind, nargs="+", default=None, help=help_text)
+            continue
+        kind, optional = _flag_kind(hint)
+        if kind is bool and not optional:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_text)
-        elif hint == tuple[int, ...]:
-            parser.add_argument(flag, type=int, nargs="+", default=None, help=help_text)
-        elif hint == tuple[str, ...]:
-            parser.add_argument(flag, type=str, nargs="+", default=None, help=help_text)
-        elif hint == (int | None):
-            parser.add_argument(flag, type=_optional_int, default=None, help=help_text, metavar="INT|none")
+        elif optional:
+            metavar = f"{kind.__name__.upper()}|none"
+            parser.add_argument(flag, type=_optional(kind), default=None, help=help_text, metavar=metavar)
         else:
-            parser.add_argument(flag, type=hint, default=None, help=help_text)
+            parser.add_argument(flag, type=kind, default=None, help=help_text)
 
 
 def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Config:

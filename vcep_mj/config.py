@@ -1,6 +1,8 @@
 """Every hyperparameter of a training run, in one dataclass (CleanRL's habit).
 
 `scripts/train.py` turns each field into a command-line flag; its docstring becomes the flag's help.
+The allowed names (variants, layouts, collision modes) and the capacity laws' defaults are written
+once, where they are used (`vcep_mj.buffer`, `vcep_mj.layouts`, `vcep_mj.env`), and read from there.
 """
 
 from __future__ import annotations
@@ -9,8 +11,12 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from vcep_mj.buffer import VARIANTS
-from vcep_mj.layouts import NAMED_LAYOUTS
+from vcep_mj.buffer import PAPER_C0, PAPER_CAPACITY_GAMMA, LearningCurveCapacity, TwoPhaseCapacity, check_variant
+from vcep_mj.env import check_collision_mode
+from vcep_mj.errors import ConfigError
+from vcep_mj.layouts import resolve_layout_name
+
+NOISE_KINDS = ("gaussian", "ou")
 
 
 @dataclass
@@ -50,6 +56,9 @@ class Config:
     """Env steps of uniform-random actions before learning starts."""
     gradient_steps: int = 1
     """Gradient steps per env step once learning has started."""
+    autograd: bool = False
+    """Compute updates with PyTorch autograd (the reference path: any new layer works at once) instead of
+    the hand-written backward pass (the fast path, used when this torch has its private APIs)."""
     # ---- exploration
     noise: str = "gaussian"
     """Exploration noise: gaussian or ou (Ornstein-Uhlenbeck)."""
@@ -62,19 +71,19 @@ class Config:
     ou_theta: float = 0.15
     """Mean reversion of the OU process."""
     # ---- replay capacity
-    buffer_c0: int = 2000
+    buffer_c0: int = PAPER_C0
     """Initial replay capacity C0 (the paper: 2000)."""
-    capacity_gamma: float = 0.9
+    capacity_gamma: float = PAPER_CAPACITY_GAMMA
     """gamma of the vcep law C_i = C0 (1/k) i^(-lg gamma / lg 2) (the paper: the discount, 0.9)."""
-    capacity_k: float = 1.0
+    capacity_k: float = LearningCurveCapacity.k
     """k of the vcep law (the paper: 1)."""
-    capacity_ceiling: int | None = None
+    capacity_ceiling: int | None = LearningCurveCapacity.ceiling
     """Optional upper bound on the vcep capacity."""
     other_switch_episode: int | None = None
     """Episode at which `other` switches to its second phase (default: half the episode budget)."""
-    other_capacity_factor: float = 2.0
+    other_capacity_factor: float = TwoPhaseCapacity.capacity_factor
     """Capacity multiplier of `other`'s second phase."""
-    other_batch_factor: float = 1.0
+    other_batch_factor: float = TwoPhaseCapacity.batch_factor
     """Batch-size multiplier of `other`'s second phase."""
     # ---- logging, evaluation, checkpoints (used by scripts/train.py)
     eval_every: int = 50
@@ -89,7 +98,7 @@ class Config:
     """Record the first episode of evaluations: an MCAP every time, an mp4 as video_every says."""
     video_every: int = 100
     """Write the mp4 at evaluations whose episode is a multiple of this, and at the last (0: every
-    evaluation). Rendering costs about 4 ms a frame in software GL."""
+    evaluation). A 640x480 frame costs about 6.5 ms of software rendering (Mesa llvmpipe)."""
     mcap_images: bool = False
     """Also put the rendered camera frames (JPEG) in the MCAP, as foxglove.CompressedImage."""
     video_width: int = 320
@@ -105,19 +114,23 @@ class Config:
         self.validate()
 
     def validate(self) -> None:
-        """Raise ValueError naming the first bad value and what is allowed."""
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
-        allowed = ["default", "random", *NAMED_LAYOUTS]
+        """Raise ConfigError (a ValueError) naming the first bad value and what is allowed."""
+        try:
+            self._validate()
+        except ConfigError:
+            raise
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+
+    def _validate(self) -> None:
+        check_variant(self.variant)
         for layout in (self.layout, *self.eval_layouts):
-            if layout not in allowed:
-                raise ValueError(f"unknown layout {layout!r}; allowed: {allowed}")
+            resolve_layout_name(layout)
         if not self.eval_layouts:
             raise ValueError("eval_layouts must name at least one layout")
-        if self.noise not in ("gaussian", "ou"):
-            raise ValueError(f"noise must be 'gaussian' or 'ou', got {self.noise!r}")
-        if self.collision not in ("respawn", "terminate"):
-            raise ValueError(f"collision must be 'respawn' or 'terminate', got {self.collision!r}")
+        if self.noise not in NOISE_KINDS:
+            raise ValueError(f"noise must be one of {list(NOISE_KINDS)}, got {self.noise!r}")
+        check_collision_mode(self.collision)
         for name in ("episodes", "max_episode_steps", "batch_size", "gradient_steps", "buffer_c0", "eval_episodes"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
@@ -160,7 +173,7 @@ class Config:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise ValueError(f"unknown config keys {sorted(unknown)}")
+            raise ConfigError(f"unknown config keys {sorted(unknown)}")
         d = dict(d)
         if "hidden_sizes" in d:
             d["hidden_sizes"] = tuple(d["hidden_sizes"])

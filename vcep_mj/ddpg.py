@@ -1,24 +1,35 @@
 """DDPG (Lillicrap et al. 2016) with a run-time replay capacity: the nature, other and vcep variants.
 
-The three variants share everything but the capacity schedule (`vcep_mj.buffer.make_schedule`).
-Read top to bottom: the update (for K stacked agents; the agent here is K = 1), then the agent
-(act, observe, update) and its checkpoints. The networks and Adam are in `vcep_mj.nets`.
+One learner for one agent or many: a `DDPG` holds K agents whose networks and optimisers are
+stacked (row k is agent k, `vcep_mj.nets`), so that one forward pass acts for all of them and one
+update trains all of them, while each agent (a `Member`) keeps its own config, replay buffer,
+capacity schedule, RNGs, noise and counters. One agent alone is K = 1; nothing else differs, and
+agent k of a stack computes bit for bit what it computes alone (tests/test_training.py).
+
+Read top to bottom: the update on a stacked batch (both paths: hand-written and autograd), one
+agent's own state (`Member`), the learner (`DDPG`: act, store, learn, checkpoints). The three
+variants share everything but the capacity schedule (`vcep_mj.buffer.make_schedule`).
 """
 
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from vcep_mj.buffer import Batch, ReplayBuffer, atomic_torch_save, make_schedule, safe_torch_load
+from vcep_mj import checkpoint
+from vcep_mj.buffer import Batch, ReplayBuffer, make_schedule
 from vcep_mj.config import Config
-from vcep_mj.nets import Adam, StackedMLP
+from vcep_mj.errors import ConfigError
+from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP
 
-CHECKPOINT_FORMAT = "vcep-mj-checkpoint"
-CHECKPOINT_VERSION = 1
+# Kept for code that imported them from here.
+CHECKPOINT_FORMAT, CHECKPOINT_VERSION = checkpoint.FORMAT, checkpoint.VERSION
+check_checkpoint = checkpoint.check
 
 
 def ddpg_update(
@@ -65,34 +76,56 @@ def ddpg_update(
     return td, q_pi
 
 
+def ddpg_update_autograd(
+    actor: StackedMLP,
+    critic: StackedMLP,
+    actor_target: StackedMLP,
+    critic_target: StackedMLP,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    batch: Batch,
+    gamma: float,
+    tau: float,
+    fused_adam: bool = FAST_PATH_AVAILABLE,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`ddpg_update` on the reference path: the same losses, differentiated by PyTorch's autograd
+    through `StackedMLP.apply`. Agents are independent, so the gradient of the sum of their losses
+    is each agent's own gradient in its row. Equals `ddpg_update` to float rounding (tested)."""
+    with torch.no_grad():
+        next_q = critic_target.apply(critic_target.flat, torch.cat([batch.next_obs, actor_target(batch.next_obs)], 2))
+        y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
+    critic_flat = critic.flat.detach().requires_grad_()
+    q = critic.apply(critic_flat, torch.cat([batch.obs, batch.actions], dim=2))
+    td = q - y
+    (grad,) = torch.autograd.grad((td * td).mean(dim=(1, 2)).sum(), critic_flat)
+    with torch.no_grad():
+        critic_opt.step(critic.flat, grad, fused=fused_adam)
+    actor_flat = actor.flat.detach().requires_grad_()
+    q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, actor.apply(actor_flat, batch.obs)], dim=2))
+    (grad,) = torch.autograd.grad(-q_pi.mean(dim=(1, 2)).sum(), actor_flat)
+    with torch.no_grad():
+        actor_opt.step(actor.flat, grad, fused=fused_adam)
+        critic_target.soft_update_from(critic, tau)
+        actor_target.soft_update_from(actor, tau)
+    return td.detach(), q_pi.detach()
+
+
 def losses(td: torch.Tensor, q_pi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-agent critic loss mean(td^2) and actor loss -mean(Q(s, mu(s))) from `ddpg_update`'s output."""
     return (td * td).mean(dim=(1, 2)), -q_pi.mean(dim=(1, 2))
 
 
-class DDPG:
-    """The agent: networks, targets, optimisers, replay buffer with its capacity schedule, noise.
-
-    Use: `begin_episode(i)` at the start of training episode i (sets capacity and batch size),
-    `act(obs, explore=True)`, then `observe(...)` after each env step (stores, then learns).
-    """
+class Member:
+    """One agent's own state inside a `DDPG`: its config, replay buffer and capacity schedule, its
+    noise/warm-up generator, exploration noise and counters. Everything learned (networks,
+    optimisers) is the agent's row of the `DDPG`'s stacked tensors."""
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config) -> None:
-        cfg.validate()
-        self.cfg, self.obs_dim, self.action_dim = cfg, int(obs_dim), int(action_dim)
-        init = torch.Generator().manual_seed(cfg.seed)  # network initialisation only
-        hidden = list(cfg.hidden_sizes)
-        self.actor = StackedMLP([obs_dim, *hidden, action_dim], [init], tanh_output=True)
-        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], [init])
-        self.actor_target = self.actor.copy()
-        self.critic_target = self.critic.copy()
-        self.actor_opt = Adam(self.actor.flat, cfg.actor_lr)
-        self.critic_opt = Adam(self.critic.flat, cfg.critic_lr)
-
+        self.cfg, self.action_dim = cfg, int(action_dim)
         self.schedule = make_schedule(
             cfg.variant,
-            c0=cfg.buffer_c0,
             episodes=cfg.episodes,
+            c0=cfg.buffer_c0,
             gamma=cfg.capacity_gamma,
             k=cfg.capacity_k,
             ceiling=cfg.capacity_ceiling,
@@ -109,9 +142,8 @@ class DDPG:
         self.episode = 0  # training episodes begun
         self.env_steps = 0
         self.updates = 0
-        self._last_update: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.last_update: tuple[torch.Tensor, torch.Tensor] | None = None  # (td, q_pi) of its last update
 
-    # ------------------------------------------------------------------------------ acting
     def begin_episode(self, episode: int) -> None:
         """Apply the schedule for training episode `episode` (1-based) and decay the noise."""
         self.episode = episode
@@ -120,19 +152,18 @@ class DDPG:
         self.noise_scale = max(self.cfg.noise_min_std, self.cfg.noise_std * self.cfg.noise_decay ** (episode - 1))
         self.ou_state[:] = 0.0
 
-    def act(self, obs: np.ndarray, explore: bool = False) -> np.ndarray:
-        """The policy's action; with `explore`, noise is added (and before `learning_starts`, the
-        action is uniform random). Deterministic evaluation uses `explore=False`."""
-        if explore and self.warming_up:
-            return self.random_action()
-        x = np.asarray(obs, dtype=np.float32).reshape(1, 1, self.obs_dim)
-        action = self.actor.forward_numpy(x).reshape(self.action_dim)
-        return self.add_noise(action) if explore else action.astype(np.float32)
-
     @property
     def warming_up(self) -> bool:
         """True until `learning_starts` env steps are stored: actions are then uniform random."""
         return self.env_steps < self.cfg.learning_starts
+
+    @property
+    def ready_to_learn(self) -> bool:
+        return self.env_steps >= self.cfg.learning_starts and len(self.buffer) >= self.batch_size
+
+    def explore(self, policy_action: np.ndarray) -> np.ndarray:
+        """The training action: uniform random while warming up, else the policy's plus noise."""
+        return self.random_action() if self.warming_up else self.add_noise(policy_action)
 
     def random_action(self) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, size=self.action_dim).astype(np.float32)
@@ -148,71 +179,23 @@ class DDPG:
             noise = self.ou_state
         return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
 
-    def observe(
-        self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool
-    ) -> bool:
-        """Store a transition and, once `learning_starts` steps are stored, do `gradient_steps`
-        updates; returns whether it learned. `terminated` must be False on a time-limit
-        truncation, so the target bootstraps through it."""
-        self.store(obs, action, reward, next_obs, terminated)
-        if not self.ready_to_learn:
-            return False
-        for _ in range(self.cfg.gradient_steps):
-            rows = torch.from_numpy(self.buffer.sample_rows(self.batch_size)).unsqueeze(0)
-            self._update_stacked(self.buffer.split_rows(rows))
-        return True
-
     def store(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool) -> None:
-        """Store a transition (no learning): the first half of `observe`."""
+        """Store a transition; `terminated` must be False on a time-limit truncation, so the target
+        bootstraps through it."""
         self.buffer.add(obs, action, reward, next_obs, terminated)
         self.env_steps += 1
 
     @property
-    def ready_to_learn(self) -> bool:
-        return self.env_steps >= self.cfg.learning_starts and len(self.buffer) >= self.batch_size
-
-    # ------------------------------------------------------------------------------ learning
-    def update(self, batch: Batch) -> None:
-        """One DDPG step on a `(B, ...)` batch (see `ddpg_update`)."""
-        self._update_stacked(Batch(*(t.unsqueeze(0) for t in batch)))
-
-    def _update_stacked(self, stacked: Batch) -> None:
-        self._last_update = ddpg_update(
-            self.actor,
-            self.critic,
-            self.actor_target,
-            self.critic_target,
-            self.actor_opt,
-            self.critic_opt,
-            stacked,
-            self.cfg.gamma,
-            self.cfg.tau,
-        )
-        self.updates += 1
-
-    @property
     def last_losses(self) -> dict[str, float]:
         """Critic and actor loss of the last update (NaN before the first), computed when asked."""
-        if self._last_update is None:
+        if self.last_update is None:
             return {"critic_loss": math.nan, "actor_loss": math.nan}
-        critic_loss, actor_loss = losses(*self._last_update)
+        critic_loss, actor_loss = losses(*self.last_update)
         return {"critic_loss": float(critic_loss[0]), "actor_loss": float(actor_loss[0])}
 
-    # ---------------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
-        """Everything needed to continue exactly: networks, optimisers, buffer, RNGs, counters."""
+        """Its part of a checkpoint (`vcep_mj.checkpoint`)."""
         return {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "config": self.cfg.to_dict(),
-            "obs_dim": self.obs_dim,
-            "action_dim": self.action_dim,
-            "actor": self.actor.flat[0].clone(),
-            "critic": self.critic.flat[0].clone(),
-            "actor_target": self.actor_target.flat[0].clone(),
-            "critic_target": self.critic_target.flat[0].clone(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
             "rng": self.rng.bit_generator.state,
             "ou_state": torch.from_numpy(self.ou_state.copy()),
@@ -222,16 +205,6 @@ class DDPG:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        check_checkpoint(state, self.obs_dim, self.action_dim)
-        try:
-            self.actor.load_flat(state["actor"])
-            self.critic.load_flat(state["critic"])
-            self.actor_target.load_flat(state["actor_target"])
-            self.critic_target.load_flat(state["critic_target"])
-            self.actor_opt.load_state_dict(state["actor_opt"])
-            self.critic_opt.load_state_dict(state["critic_opt"])
-        except (RuntimeError, KeyError, ValueError, TypeError) as err:
-            raise ValueError(f"checkpoint networks do not fit this config ({self.cfg.hidden_sizes}): {err}") from None
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         self.ou_state = state["ou_state"].numpy().copy()
@@ -240,126 +213,215 @@ class DDPG:
         c = state["counters"]
         self.episode, self.env_steps, self.updates = int(c["episode"]), int(c["env_steps"]), int(c["updates"])
 
-    def save(self, path: str | Path, extra: dict | None = None) -> None:
-        """Write a checkpoint atomically (temp file, fsync, rename)."""
-        state = self.state_dict()
-        if extra:
-            state["extra"] = extra
-        atomic_torch_save(state, path)
+
+class DDPG:
+    """K DDPG agents with stacked networks (K = 1: one agent). See the module docstring.
+
+    Use, one agent: `begin_episode(i)` at the start of training episode i (sets capacity and batch
+    size), `act(obs, explore=True)`, then `observe(obs, action, reward, next_obs, terminated)` after
+    each env step (stores, then learns). K agents (`DDPG(obs_dim, action_dim, [cfg0, cfg1, ...])`):
+    the same per agent with `k=`, or batched: `act(obs of shape (n, obs_dim), agents=[...])`,
+    `store(k, ...)` for each, then one `learn(agents)` per env step (`vcep_mj.training` does this).
+    The agents must share the network and update settings (`SHARED`); variants, seeds, capacities,
+    batch sizes, noise and budgets may differ.
+    """
+
+    SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd")
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
+        cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)
+        if not cfgs:
+            raise ConfigError("a DDPG needs at least one agent's config")
+        for c in cfgs:
+            c.validate()
+        first = cfgs[0]
+        for c in cfgs[1:]:
+            for name in self.SHARED:
+                if getattr(c, name) != getattr(first, name):
+                    raise ConfigError(
+                        f"stacked agents must share {name}: {getattr(c, name)!r} != {getattr(first, name)!r}"
+                    )
+        self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
+        self.members = [Member(obs_dim, action_dim, c) for c in cfgs]
+        # Agent k's networks come from its own generator, in this order, as if it were alone.
+        inits = [torch.Generator().manual_seed(c.seed) for c in cfgs]
+        hidden = list(first.hidden_sizes)
+        self.actor = StackedMLP([obs_dim, *hidden, action_dim], inits, tanh_output=True)
+        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], inits)
+        self.actor_target = self.actor.copy()
+        self.critic_target = self.critic.copy()
+        self.actor_opt = Adam(self.actor.flat, first.actor_lr)
+        self.critic_opt = Adam(self.critic.flat, first.critic_lr)
+        self.autograd = first.autograd or not FAST_PATH_AVAILABLE
+        if not first.autograd and not FAST_PATH_AVAILABLE:
+            warnings.warn(
+                f"torch {torch.__version__} lacks a private API of the fast update path "
+                "(torch._fused_adam_, aten.tanh_backward or aten.threshold_backward); "
+                "using the autograd reference path (same results to float rounding, slower)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+
+    @property
+    def k(self) -> int:
+        """Number of agents."""
+        return len(self.members)
+
+    # ------------------------------------------------------------------ one agent (K = 1) views
+    @property
+    def only(self) -> Member:
+        """The agent of a K = 1 learner (an error for K > 1: name the agent there)."""
+        if len(self.members) != 1:
+            raise ValueError(f"this DDPG holds {len(self.members)} agents; use .members[k] or pass k=")
+        return self.members[0]
+
+    cfg = property(lambda self: self.only.cfg)
+    buffer = property(lambda self: self.only.buffer)
+    schedule = property(lambda self: self.only.schedule)
+    rng = property(lambda self: self.only.rng)
+    episode = property(lambda self: self.only.episode)
+    env_steps = property(lambda self: self.only.env_steps)
+    updates = property(lambda self: self.only.updates)
+    batch_size = property(lambda self: self.only.batch_size)
+    noise_scale = property(lambda self: self.only.noise_scale)
+    warming_up = property(lambda self: self.only.warming_up)
+    ready_to_learn = property(lambda self: self.only.ready_to_learn)
+    last_losses = property(lambda self: self.only.last_losses)
+
+    # ------------------------------------------------------------------------------ acting
+    def begin_episode(self, episode: int, k: int = 0) -> None:
+        """Apply agent k's schedule for training episode `episode` (1-based) and decay its noise."""
+        self.members[k].begin_episode(episode)
+
+    def act(self, obs: np.ndarray, explore: bool = False, agents: list[int] | None = None) -> np.ndarray:
+        """Actions of the agents `agents` (default: all) for observations `(n, obs_dim)`, one row
+        each; for one agent also `(obs_dim,)` -> `(action_dim,)`. With `explore`, each agent adds
+        its noise (before its `learning_starts`, it acts uniformly at random). Deterministic
+        evaluation uses `explore=False`."""
+        agents = list(range(len(self.members))) if agents is None else agents
+        obs = np.asarray(obs, dtype=np.float32)
+        single = obs.ndim == 1
+        if single and len(agents) != 1:
+            raise ValueError(f"one observation of shape {obs.shape} for {len(agents)} agents")
+        x = obs.reshape(len(agents), 1, self.obs_dim)
+        members = [self.members[k] for k in agents]
+        if explore and all(m.warming_up for m in members):
+            out = np.stack([m.random_action() for m in members])
+        else:
+            rows = None if len(agents) == len(self.members) else (agents[0] if len(agents) == 1 else agents)
+            policy = self.actor.forward_numpy(x, rows)[:, 0, :]
+            if explore:
+                out = np.stack([m.explore(policy[j]) for j, m in enumerate(members)])
+            else:
+                out = policy.astype(np.float32)
+        return out[0] if single else out
+
+    def policy(self, k: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+        """Agent k's deterministic policy, `obs (obs_dim,) -> action (action_dim,)` (for evaluation)."""
+        return lambda obs: self.act(obs, agents=[k])
+
+    # ------------------------------------------------------------------------------ learning
+    def observe(
+        self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool, k: int = 0
+    ) -> bool:
+        """Store agent k's transition and let it learn (`learn([k])`); returns whether it learned."""
+        self.store(k, obs, action, reward, next_obs, terminated)
+        return bool(self.learn([k]))
+
+    def store(
+        self, k: int, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool
+    ) -> None:
+        """Store a transition of agent k (no learning)."""
+        self.members[k].store(obs, action, reward, next_obs, terminated)
+
+    def learn(self, agents: list[int] | None = None) -> list[int]:
+        """`gradient_steps` updates for those of `agents` (default: all) that are ready to learn
+        (`learning_starts` steps stored and a batch's worth in the buffer); returns them."""
+        agents = list(range(len(self.members))) if agents is None else agents
+        ready = [k for k in agents if self.members[k].ready_to_learn]
+        if ready:
+            for _ in range(self.members[0].cfg.gradient_steps):
+                self._update(ready)
+        return ready
+
+    def update(self, batch: Batch) -> None:
+        """One DDPG step of a K = 1 learner on a `(B, ...)` batch (see `ddpg_update`)."""
+        member = self.only
+        self._apply_update(self, Batch(*(t.unsqueeze(0) for t in batch)), [member])
+
+    def _update(self, agents: list[int]) -> None:
+        """One update for `agents`, each on a minibatch from its own buffer. Agents whose batch sizes
+        differ (`other` with a batch factor) are updated in separate groups; a group that is not the
+        whole stack is updated on a copy of its rows, which are then written back."""
+        groups: dict[int, list[int]] = {}
+        for k in agents:
+            groups.setdefault(self.members[k].batch_size, []).append(k)
+        for batch_size, group in groups.items():
+            members = [self.members[k] for k in group]
+            rows = np.stack([m.buffer.sample_rows(batch_size) for m in members])
+            batch = members[0].buffer.split_rows(torch.from_numpy(rows))
+            if len(group) == len(self.members):
+                self._apply_update(self, batch, members)
+                continue
+            index = torch.tensor(group, dtype=torch.long)
+            part = _Rows(self, index)
+            self._apply_update(part, batch, members)
+            part.write_back(self, index)
+
+    def _apply_update(self, nets, batch: Batch, members: list[Member]) -> None:
+        cfg = members[0].cfg
+        step = ddpg_update_autograd if self.autograd else ddpg_update
+        td, q_pi = step(
+            nets.actor,
+            nets.critic,
+            nets.actor_target,
+            nets.critic_target,
+            nets.actor_opt,
+            nets.critic_opt,
+            batch,
+            cfg.gamma,
+            cfg.tau,
+        )
+        for i, m in enumerate(members):
+            m.last_update = (td[i : i + 1], q_pi[i : i + 1])
+            m.updates += 1
+
+    # ---------------------------------------------------------------------------- checkpoints
+    def state_dict(self, k: int = 0) -> dict:
+        """Agent k's complete state, in the checkpoint format (`vcep_mj.checkpoint`)."""
+        return checkpoint.agent_state(self, k)
+
+    def load_state_dict(self, state: dict, k: int = 0) -> None:
+        """Load a checkpoint's state into agent k (it must fit this learner's sizes)."""
+        checkpoint.load_agent_state(self, state, k)
+
+    def save(self, path: str | Path, extra: dict | None = None, k: int = 0) -> None:
+        """Write agent k's checkpoint atomically (temp file, fsync, rename)."""
+        checkpoint.save(self, path, k, extra)
 
     @classmethod
     def load(cls, path: str | Path, obs_dim: int | None = None, action_dim: int | None = None) -> tuple[DDPG, dict]:
-        """Rebuild an agent from a checkpoint (loaded with `weights_only=True`); returns (agent, state)."""
-        state = safe_torch_load(path)
-        check_checkpoint(state, obs_dim, action_dim, path)
-        cfg = Config.from_dict(state["config"])
-        agent = cls(int(state["obs_dim"]), int(state["action_dim"]), cfg)
+        """A K = 1 learner from a checkpoint (loaded with `weights_only=True`); returns (agent, state)."""
+        state = checkpoint.read_file(path)
+        checkpoint.check(state, obs_dim, action_dim, path)
+        try:
+            cfg = Config.from_dict(state["config"])
+            agent = cls(int(state["obs_dim"]), int(state["action_dim"]), cfg)
+        except (KeyError, TypeError, ValueError) as err:
+            raise checkpoint.CheckpointError(f"checkpoint {str(path)!r} has an unusable config: {err}") from None
         agent.load_state_dict(state)
         return agent, state
 
 
-class AgentStack:
-    """The networks and optimisers of K `DDPG` agents stacked (row k is agent k), so that one
-    forward pass acts for all of them and one `ddpg_update` trains all of them.
+class _Rows:
+    """Copies of some rows of a learner's networks and optimisers, to update them apart."""
 
-    Only the learned state moves into the stack; each agent keeps its buffer, RNGs, schedule, noise
-    and counters, so agent k draws the same noise and minibatches as it would alone. While stacked,
-    an agent's own networks are stale: `scatter(j)` copies row j back into its `DDPG` object (do it
-    before evaluating or checkpointing that agent). Used by `vcep_mj.training.train_lockstep`.
-    """
+    _PARTS = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
 
-    _SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps")
+    def __init__(self, learner: DDPG, index: torch.Tensor) -> None:
+        for name in self._PARTS:
+            setattr(self, name, getattr(learner, name).select(index))
 
-    def __init__(self, agents: list[DDPG]) -> None:
-        if not agents:
-            raise ValueError("an AgentStack needs at least one agent")
-        first = agents[0]
-        for a in agents[1:]:
-            if (a.obs_dim, a.action_dim) != (first.obs_dim, first.action_dim):
-                raise ValueError("stacked agents must have the same observation and action sizes")
-            for name in self._SHARED:
-                if getattr(a.cfg, name) != getattr(first.cfg, name):
-                    raise ValueError(
-                        f"stacked agents must share {name}: {getattr(a.cfg, name)!r} != {getattr(first.cfg, name)!r}"
-                    )
-        self.agents = list(agents)
-        self.actor = StackedMLP.stack([a.actor for a in agents])
-        self.critic = StackedMLP.stack([a.critic for a in agents])
-        self.actor_target = StackedMLP.stack([a.actor_target for a in agents])
-        self.critic_target = StackedMLP.stack([a.critic_target for a in agents])
-        self.actor_opt = Adam.stack([a.actor_opt for a in agents])
-        self.critic_opt = Adam.stack([a.critic_opt for a in agents])
-
-    def _parts(self, owner) -> list:
-        return [owner.actor, owner.critic, owner.actor_target, owner.critic_target]
-
-    def scatter(self, j: int) -> None:
-        """Copy row j (networks, targets, optimiser state) into agent j's own objects."""
-        a = self.agents[j]
-        for mine, theirs in zip(self._parts(self), self._parts(a), strict=True):
-            theirs.flat.copy_(mine.flat[j : j + 1])
-        for mine, theirs in ((self.actor_opt, a.actor_opt), (self.critic_opt, a.critic_opt)):
-            theirs.m.copy_(mine.m[j : j + 1])
-            theirs.v.copy_(mine.v[j : j + 1])
-            theirs.steps.copy_(mine.steps[j : j + 1])
-
-    def subset(self, keep: list[int]) -> AgentStack:
-        """A stack of the agents at positions `keep`, with their current rows (agents leave a stack
-        when they finish; the others go on from where they are)."""
-        other = object.__new__(AgentStack)
-        other.agents = [self.agents[j] for j in keep]
-        index = torch.tensor(keep, dtype=torch.long)
-        other.actor, other.critic, other.actor_target, other.critic_target = (
-            net.select(index) for net in self._parts(self)
-        )
-        other.actor_opt, other.critic_opt = self.actor_opt.select(index), self.critic_opt.select(index)
-        return other
-
-    def update(self, positions: list[int]) -> None:
-        """One `ddpg_update` for the agents at `positions`, each on a minibatch from its own buffer.
-        Agents whose batch sizes differ (`other` with a batch factor) are updated in separate groups."""
-        groups: dict[int, list[int]] = {}
-        for j in positions:
-            groups.setdefault(self.agents[j].batch_size, []).append(j)
-        for batch_size, group in groups.items():
-            rows = np.stack([self.agents[j].buffer.sample_rows(batch_size) for j in group])
-            batch = self.agents[group[0]].buffer.split_rows(torch.from_numpy(rows))
-            whole = len(group) == len(self.agents)
-            part = self if whole else self.subset(group)
-            cfg = self.agents[0].cfg
-            td, q_pi = ddpg_update(
-                part.actor,
-                part.critic,
-                part.actor_target,
-                part.critic_target,
-                part.actor_opt,
-                part.critic_opt,
-                batch,
-                cfg.gamma,
-                cfg.tau,
-            )
-            if not whole:  # write the group's rows back
-                index = torch.tensor(group, dtype=torch.long)
-                for mine, theirs in zip(self._parts(self), self._parts(part), strict=True):
-                    mine.flat[index] = theirs.flat
-                for mine, theirs in ((self.actor_opt, part.actor_opt), (self.critic_opt, part.critic_opt)):
-                    mine.m[index], mine.v[index], mine.steps[index] = theirs.m, theirs.v, theirs.steps
-            for i, j in enumerate(group):
-                agent = self.agents[j]
-                agent._last_update = (td[i : i + 1], q_pi[i : i + 1])
-                agent.updates += 1
-
-
-def check_checkpoint(
-    state: dict, obs_dim: int | None = None, action_dim: int | None = None, path: str | Path | None = None
-) -> None:
-    """ValueError unless `state` is a vcep-mj checkpoint for these observation and action sizes."""
-    where = f"checkpoint {str(path)!r}" if path is not None else "checkpoint"
-    if state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{where} is not a vcep-mj checkpoint (format {state.get('format')!r})")
-    if state.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{where} has version {state.get('version')!r}; this vcep-mj reads {CHECKPOINT_VERSION}")
-    if obs_dim is not None and state.get("obs_dim") != obs_dim:
-        raise ValueError(f"{where} is for observations of size {state.get('obs_dim')}, the env has {obs_dim}")
-    if action_dim is not None and state.get("action_dim") != action_dim:
-        raise ValueError(f"{where} is for actions of size {state.get('action_dim')}, the env has {action_dim}")
+    def write_back(self, learner: DDPG, index: torch.Tensor) -> None:
+        for name in self._PARTS:
+            getattr(learner, name).assign_rows(index, getattr(self, name))

@@ -8,24 +8,30 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from vcep_mj.layouts import (
-    NAMED_LAYOUTS,
-    Box,
-    Layout,
-    check_layout,
-    random_layout,
-)
+from vcep_mj._mj import mujoco
+from vcep_mj.layouts import NAMED_LAYOUTS, Layout, check_layout, random_layout, resolve_layout_name
+from vcep_mj.scene import DEFAULT_SCENE, MODELS_DIR, RANGE_SENSORS, RAY_SITES, Scene, SceneBuilder, draw_rays
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-DEFAULT_SCENE = MODELS_DIR / "scene.xml"
-RAY_SITES = ("ray_left", "ray_front", "ray_right")
-RANGE_SENSORS = ("range_left", "range_front", "range_right")
-OBSTACLE_PREFIX = "obstacle_"
-OBSTACLE_HEIGHT_M = 0.3
+__all__ = [
+    "PathPlanningEnv",
+    "RewardWeights",
+    "COLLISION_MODES",
+    "DEFAULT_SCENE",
+    "MODELS_DIR",
+    "RAY_SITES",
+    "RANGE_SENSORS",
+]
+
+COLLISION_MODES = ("respawn", "terminate")
+
+
+def check_collision_mode(mode: str) -> None:
+    """ValueError unless `mode` is one of COLLISION_MODES."""
+    if mode not in COLLISION_MODES:
+        raise ValueError(f"collision must be one of {list(COLLISION_MODES)}, got {mode!r}")
 
 
 @dataclass(frozen=True)
@@ -109,7 +115,7 @@ class PathPlanningEnv(gym.Env):
     | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
     | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
     | `ray_angle_deg` | 45          | angle of the side rays from the heading, in (0, 90]            |
-    | `goal_radius`   | 0.25        | success radius (m), > 0                                        |
+    | `goal_radius`   | the scene's | success radius (m), > 0; default: the `goal` site's radius (0.25) |
     | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
     | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
     | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
@@ -137,7 +143,7 @@ class PathPlanningEnv(gym.Env):
         d_min: float = 0.1,
         d_max: float = 1.5,
         ray_angle_deg: float = 45.0,
-        goal_radius: float = 0.25,
+        goal_radius: float | None = None,
         frame_skip: int = 10,
         start_noise_m: float = 0.0,
         start_noise_yaw_deg: float = 0.0,
@@ -152,7 +158,7 @@ class PathPlanningEnv(gym.Env):
             ("forward_speed", forward_speed),
             ("max_yaw_rate", max_yaw_rate),
             ("d_max", d_max),
-            ("goal_radius", goal_radius),
+            ("goal_radius", 1.0 if goal_radius is None else goal_radius),
         ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -165,8 +171,7 @@ class PathPlanningEnv(gym.Env):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (0 < ray_angle_deg <= 90):
             raise ValueError(f"ray_angle_deg must be in (0, 90], got {ray_angle_deg!r}")
-        if collision not in ("respawn", "terminate"):
-            raise ValueError(f"collision must be 'respawn' or 'terminate', got {collision!r}")
+        check_collision_mode(collision)
         if int(frame_skip) != frame_skip or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -180,7 +185,6 @@ class PathPlanningEnv(gym.Env):
         self.d_min = float(d_min)
         self.d_max = float(d_max)
         self.ray_angle_deg = float(ray_angle_deg)
-        self.goal_radius = float(goal_radius)
         self.frame_skip = int(frame_skip)
         self.start_noise_m = float(start_noise_m)
         self.start_noise_yaw = math.radians(start_noise_yaw_deg)
@@ -188,21 +192,17 @@ class PathPlanningEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), camera
 
-        self.model_path = Path(model_path) if model_path is not None else DEFAULT_SCENE
-        self._base_spec = _load_spec(self.model_path)
-        base_model = _compile(self._base_spec, self.model_path)
-        _require_names(base_model, self.model_path)
-        self._default_model = base_model  # kept: the default layout never needs a recompile
-        self.default_layout = _layout_from_model(base_model)
-        self.arena_half_m = float(base_model.geom("floor").size[0])
+        self.builder = SceneBuilder(model_path, self.ray_angle_deg)
+        self.model_path = self.builder.model_path
+        self.goal_radius = self.builder.goal_radius_m if goal_radius is None else float(goal_radius)
+        self.default_layout = self.builder.default_layout
+        self.arena_half_m = self.builder.arena_half_m
         self.arena_diagonal_m = 2.0 * math.sqrt(2.0) * self.arena_half_m
-        self.control_dt = base_model.opt.timestep * self.frame_skip
+        self.control_dt = self.builder.timestep * self.frame_skip
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
 
         self._layout_arg = self._resolve_layout_arg(layout)
-        self.model: mujoco.MjModel | None = None
-        self.data: mujoco.MjData | None = None
-        self._built_boxes: tuple[Box, ...] | None = None
+        self.scene: Scene | None = None
         self._renderer: mujoco.Renderer | None = None
         self._scene_option = mujoco.MjvOption()
         # The env draws its own rays (coloured by reading); MuJoCo's own ray lines would double them.
@@ -218,17 +218,24 @@ class PathPlanningEnv(gym.Env):
         self._prev_distance = 0.0
         self._collisions = 0
 
-    # ----------------------------------------------------------------------------- model building
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled model of the current layout (rebuilt when the boxes change)."""
+        assert self.scene is not None
+        return self.scene.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        assert self.scene is not None
+        return self.scene.data
+
+    # ----------------------------------------------------------------------------- layouts
     def _resolve_layout_arg(self, layout: str | Layout | dict[str, Any]) -> Layout | str:
         if isinstance(layout, str):
+            resolve_layout_name(layout)
             if layout == "random":
                 return "random"
-            if layout == "default":
-                return self.default_layout
-            if layout not in NAMED_LAYOUTS:
-                allowed = ["default", "random", *NAMED_LAYOUTS]
-                raise ValueError(f"unknown layout {layout!r}; allowed: {allowed} or a Layout/dict")
-            resolved = NAMED_LAYOUTS[layout]
+            resolved = self.default_layout if layout == "default" else NAMED_LAYOUTS[layout]
         else:
             resolved = Layout.from_dict(layout)
         check_layout(resolved, self.arena_half_m)
@@ -236,67 +243,13 @@ class PathPlanningEnv(gym.Env):
 
     def _set_layout(self, layout: Layout) -> None:
         """Make `layout` current, recompiling the model only if its boxes changed."""
-        if self.model is None or layout.boxes != self._built_boxes:
-            self._build_model(layout.boxes)
+        if self.scene is None or layout.boxes != self.scene.boxes:
+            self.scene = self.builder.build(layout.boxes)
+            if self._renderer is not None:  # a renderer is bound to its model
+                self._renderer.close()
+                self._renderer = None
         self.layout = layout
-        assert self.model is not None
-        self.model.site_pos[self._goal_site, :2] = layout.goal
-
-    def _build_model(self, boxes: tuple[Box, ...]) -> None:
-        # Obstacles are new geoms of a freshly compiled model, never moved geoms of an old one: moving
-        # a compiled geom leaves stale bounding volumes and the robot drives through the box.
-        if boxes == self.default_layout.boxes:
-            model = self._default_model
-        else:
-            spec = self._base_spec.copy()
-            for geom in list(spec.worldbody.geoms):
-                if geom.name.startswith(OBSTACLE_PREFIX):
-                    spec.delete(geom)
-            obstacle_class = spec.find_default("obstacle")
-            for i, b in enumerate(boxes):
-                spec.worldbody.add_geom(
-                    name=f"{OBSTACLE_PREFIX}{i}",
-                    type=mujoco.mjtGeom.mjGEOM_BOX,
-                    size=[b.half_x, b.half_y, OBSTACLE_HEIGHT_M / 2],
-                    pos=[b.x, b.y, OBSTACLE_HEIGHT_M / 2],
-                    default=obstacle_class,
-                )
-            model = _compile(spec, self.model_path)
-        data = mujoco.MjData(model)
-        self._set_ray_angles(model)
-        self.model, self.data, self._built_boxes = model, data, boxes
-        self._index_model(model)
-        if self._renderer is not None:  # a renderer is bound to its model
-            self._renderer.close()
-            self._renderer = None
-
-    def _set_ray_angles(self, model: mujoco.MjModel) -> None:
-        for site, sign in (("ray_left", 1.0), ("ray_right", -1.0)):
-            yaw = sign * math.radians(self.ray_angle_deg)
-            zaxis = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-            quat = np.zeros(4)
-            mujoco.mju_quatZ2Vec(quat, zaxis)
-            model.site_quat[model.site(site).id] = quat
-
-    def _index_model(self, model: mujoco.MjModel) -> None:
-        """Cache ids and geom masks so that a step does no name look-ups."""
-        self._goal_site = model.site("goal").id
-        self._robot_body = model.body("robot").id
-        self._root_qpos = model.jnt_qposadr[model.joint("robot_root").id]
-        self._root_qvel = model.jnt_dofadr[model.joint("robot_root").id]
-        self._range_adr = np.array([model.sensor_adr[model.sensor(s).id] for s in RANGE_SENSORS])
-        self._ray_sites = np.array([model.site(s).id for s in RAY_SITES])
-        self._wheel_radius = float(model.geom("left_wheel").size[0])
-        self._track = float(abs(model.body("left_wheel").pos[1] - model.body("right_wheel").pos[1]))
-        self._wheel_joints = [model.joint(n).id for n in ("left_wheel", "right_wheel")]
-        self._caster_joint = model.joint("caster").id
-        self._caster_radius = float(model.geom("caster").size[0])
-        self._actuators = [model.actuator(n).id for n in ("left_wheel", "right_wheel")]
-        robot_bodies = {b for b in range(model.nbody) if _is_descendant(model, b, self._robot_body)}
-        self._robot_geom = np.isin(model.geom_bodyid, list(robot_bodies))
-        floor = model.geom("floor").id
-        self._solid_geom = (model.geom_bodyid == 0) & (np.arange(model.ngeom) != floor)
-        self._rest_height = float(-model.body("left_wheel").pos[2] + self._wheel_radius)
+        self.scene.model.site_pos[self.scene.goal_site, :2] = layout.goal
 
     # ---------------------------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -326,7 +279,6 @@ class PathPlanningEnv(gym.Env):
             layout = self._jitter_start(layout)
         self._set_layout(layout)
 
-        assert self.model is not None and self.data is not None
         mujoco.mj_resetData(self.model, self.data)
         self._place_robot()
         self._collisions = 0
@@ -351,13 +303,13 @@ class PathPlanningEnv(gym.Env):
 
     def step(self, action):
         command = self._validate_action(action)
-        m, d = self.model, self.data
-        assert m is not None and d is not None
+        s = self.scene
+        assert s is not None
         omega = command * self.max_yaw_rate
-        half = 0.5 * omega * self._track
-        d.ctrl[self._actuators[0]] = (self.forward_speed - half) / self._wheel_radius
-        d.ctrl[self._actuators[1]] = (self.forward_speed + half) / self._wheel_radius
-        mujoco.mj_step(m, d, nstep=self.frame_skip)
+        half = 0.5 * omega * s.track
+        s.data.ctrl[s.actuators[0]] = (self.forward_speed - half) / s.wheel_radius
+        s.data.ctrl[s.actuators[1]] = (self.forward_speed + half) / s.wheel_radius
+        mujoco.mj_step(s.model, s.data, nstep=self.frame_skip)
 
         ranges = self._read_ranges()
         distance = self._goal_distance()
@@ -372,13 +324,7 @@ class PathPlanningEnv(gym.Env):
                 distance = self._goal_distance()  # the progress term below charges the jump back
             else:
                 terminated = True
-        w = self.weights
-        terms = {
-            "progress": w.progress * (self._prev_distance - distance),
-            "goal": w.goal_bonus if reached else 0.0,
-            "collision": -w.collision_penalty if collided else 0.0,
-            "step": -w.step_cost,
-        }
+        terms = reward_terms(self.weights, self._prev_distance - distance, reached, collided)
         self._prev_distance = distance
         obs, ranges, distance = self._observe(ranges)
         info = self._info(ranges, distance, collided)
@@ -390,14 +336,14 @@ class PathPlanningEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
-        assert self.model is not None and self.data is not None
         if self._renderer is None:
             # The offscreen buffer must hold the frame; the scene file's size is only a default.
             vis = self.model.vis.global_
             vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
         self._renderer.update_scene(self.data, camera=self.camera, scene_option=self._scene_option)
-        self._draw_rays(self._renderer.scene)
+        assert self.scene is not None
+        draw_rays(self._renderer.scene, self.data, self.scene.ray_sites, self._read_ranges(), self.d_min, self.d_max)
         return self._renderer.render()
 
     def close(self) -> None:
@@ -417,52 +363,51 @@ class PathPlanningEnv(gym.Env):
 
     def _place_robot(self) -> None:
         """Put the robot at the start pose, rolling straight at the forward speed."""
-        m, d = self.model, self.data
-        assert m is not None and d is not None
+        s = self.scene
+        assert s is not None
+        d = s.data
         x, y, yaw = self.layout.start
-        q, v = self._root_qpos, self._root_qvel
-        d.qpos[q : q + 3] = (x, y, self._rest_height)
+        q, v = s.root_qpos, s.root_qvel
+        d.qpos[q : q + 3] = (x, y, s.rest_height)
         d.qpos[q + 3 : q + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         d.qvel[:] = 0.0
         d.qvel[v : v + 2] = (self.forward_speed * math.cos(yaw), self.forward_speed * math.sin(yaw))
-        for j in self._wheel_joints:
-            d.qpos[m.jnt_qposadr[j]] = 0.0
-            d.qvel[m.jnt_dofadr[j]] = self.forward_speed / self._wheel_radius
-        cq, cv = m.jnt_qposadr[self._caster_joint], m.jnt_dofadr[self._caster_joint]
-        d.qpos[cq : cq + 4] = (1.0, 0.0, 0.0, 0.0)
-        d.qvel[cv + 1] = self.forward_speed / self._caster_radius  # rolling about its local y axis
-        d.ctrl[self._actuators] = self.forward_speed / self._wheel_radius
-        mujoco.mj_forward(m, d)  # sensors read 0 until the first forward pass
+        for jq, jv in zip(s.wheel_qpos, s.wheel_qvel, strict=True):
+            d.qpos[jq] = 0.0
+            d.qvel[jv] = self.forward_speed / s.wheel_radius
+        d.qpos[s.caster_qpos : s.caster_qpos + 4] = (1.0, 0.0, 0.0, 0.0)
+        d.qvel[s.caster_qvel + 1] = self.forward_speed / s.caster_radius  # rolling about its local y axis
+        d.ctrl[s.actuators] = self.forward_speed / s.wheel_radius
+        mujoco.mj_forward(s.model, d)  # sensors read 0 until the first forward pass
 
     def _read_ranges(self) -> np.ndarray:
-        assert self.data is not None
-        raw = self.data.sensordata[self._range_adr]
+        assert self.scene is not None
+        raw = self.scene.data.sensordata[self.scene.range_adr]
         # A rangefinder reads -1 when its ray hits nothing: that is "beyond d_max".
         return np.where(raw < 0, self.d_max, np.minimum(raw, self.d_max))
 
     def _touching_solid(self) -> bool:
-        d = self.data
-        assert d is not None
+        s = self.scene
+        assert s is not None
+        d = s.data
         if d.ncon == 0:
             return False
         g = d.contact.geom[: d.ncon]
-        hits = (self._robot_geom[g[:, 0]] & self._solid_geom[g[:, 1]]) | (
-            self._robot_geom[g[:, 1]] & self._solid_geom[g[:, 0]]
-        )
+        hits = (s.robot_geom[g[:, 0]] & s.solid_geom[g[:, 1]]) | (s.robot_geom[g[:, 1]] & s.solid_geom[g[:, 0]])
         return bool(hits.any())
 
     def _goal_distance(self) -> float:
-        assert self.data is not None
-        p = self.data.xpos[self._robot_body]
+        assert self.scene is not None
+        p = self.scene.data.xpos[self.scene.robot_body]
         return math.hypot(self.layout.goal[0] - p[0], self.layout.goal[1] - p[1])
 
     def _observe(self, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
         """Observation, the clipped ranges (read unless given) and the goal distance (m)."""
-        assert self.data is not None
+        assert self.scene is not None
         if ranges is None:
             ranges = self._read_ranges()
-        p = self.data.xpos[self._robot_body]
-        rot = self.data.xmat[self._robot_body].reshape(3, 3)
+        p = self.scene.data.xpos[self.scene.robot_body]
+        rot = self.scene.data.xmat[self.scene.robot_body].reshape(3, 3)
         dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
         # Goal in the robot frame: project on the body's x (forward) and y (left) axes.
         fx = rot[0, 0] * dx + rot[1, 0] * dy
@@ -477,9 +422,9 @@ class PathPlanningEnv(gym.Env):
         return obs, ranges, distance
 
     def _info(self, ranges: np.ndarray, distance: float, collided: bool) -> dict[str, Any]:
-        assert self.data is not None
-        p = self.data.xpos[self._robot_body]
-        rot = self.data.xmat[self._robot_body]
+        assert self.scene is not None
+        p = self.scene.data.xpos[self.scene.robot_body]
+        rot = self.scene.data.xmat[self.scene.robot_body]
         return {
             "collided": collided,
             "collisions": self._collisions,
@@ -491,90 +436,16 @@ class PathPlanningEnv(gym.Env):
             "is_success": False,
         }
 
-    def _draw_rays(self, scene: mujoco.MjvScene) -> None:
-        """Add the three rays to the scene: green when clear, orange within d_max, red below d_min."""
-        assert self.data is not None
-        ranges = self._read_ranges()
-        for site, r in zip(self._ray_sites, ranges, strict=True):
-            if scene.ngeom >= scene.maxgeom:
-                return
-            start = self.data.site_xpos[site].copy()
-            direction = self.data.site_xmat[site].reshape(3, 3)[:, 2]
-            end = start + r * direction
-            if r < self.d_min:
-                rgba = np.array([1.0, 0.0, 0.0, 1.0], dtype=np.float32)
-            elif r < self.d_max:
-                rgba = np.array([1.0, 0.55, 0.0, 1.0], dtype=np.float32)
-            else:
-                rgba = np.array([0.1, 0.8, 0.1, 1.0], dtype=np.float32)
-            geom = scene.geoms[scene.ngeom]
-            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), rgba)
-            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, 0.012, start, end)
-            scene.ngeom += 1
 
-
-# ----------------------------------------------------------------------------------- helpers
-def _load_spec(path: Path) -> mujoco.MjSpec:
-    if not path.is_file():
-        raise ValueError(f"MJCF file {str(path)!r} does not exist")
-    try:
-        return mujoco.MjSpec.from_file(str(path))
-    except Exception as err:  # mujoco raises ValueError with the parser's message
-        raise ValueError(f"malformed MJCF file {str(path)!r}: {err}") from None
-
-
-def _compile(spec: mujoco.MjSpec, path: Path) -> mujoco.MjModel:
-    try:
-        return spec.compile()
-    except Exception as err:
-        raise ValueError(f"MJCF file {str(path)!r} does not compile: {err}") from None
-
-
-def _require_names(model: mujoco.MjModel, path: Path) -> None:
-    needed = {
-        mujoco.mjtObj.mjOBJ_SITE: ("goal", *RAY_SITES),
-        mujoco.mjtObj.mjOBJ_SENSOR: RANGE_SENSORS,
-        mujoco.mjtObj.mjOBJ_JOINT: ("robot_root", "left_wheel", "right_wheel", "caster"),
-        mujoco.mjtObj.mjOBJ_ACTUATOR: ("left_wheel", "right_wheel"),
-        mujoco.mjtObj.mjOBJ_BODY: ("robot", "left_wheel", "right_wheel"),
-        mujoco.mjtObj.mjOBJ_GEOM: ("floor", "left_wheel", "caster"),
+def reward_terms(weights: RewardWeights, progress_m: float, reached: bool, collided: bool) -> dict[str, float]:
+    """The reward of one step, term by term (their sum is the reward): `progress_m` is the goal
+    distance gained in the step (negative when it grew, as after a respawn)."""
+    return {
+        "progress": weights.progress * progress_m,
+        "goal": weights.goal_bonus if reached else 0.0,
+        "collision": -weights.collision_penalty if collided else 0.0,
+        "step": -weights.step_cost,
     }
-    missing = [
-        f"{mujoco.mjtObj(kind).name[6:].lower()} {name!r}"
-        for kind, names in needed.items()
-        for name in names
-        if mujoco.mj_name2id(model, kind, name) < 0
-    ]
-    if missing:
-        raise ValueError(f"MJCF file {str(path)!r} lacks what the env needs: {', '.join(missing)}")
-
-
-def _layout_from_model(model: mujoco.MjModel) -> Layout:
-    """Read the default layout from the scene: obstacle_* boxes, the robot's pose and the goal site."""
-    boxes = []
-    for g in range(model.ngeom):
-        if model.geom(g).name.startswith(OBSTACLE_PREFIX):
-            if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or model.geom_bodyid[g] != 0:
-                raise ValueError(f"obstacle geom {model.geom(g).name!r} must be a box directly under worldbody")
-            quat = model.geom_quat[g]
-            if abs(abs(quat[0]) - 1.0) > 1e-9:
-                raise ValueError(f"obstacle geom {model.geom(g).name!r} must be axis-aligned (no rotation)")
-            x, y = model.geom_pos[g, :2]
-            hx, hy = model.geom_size[g, :2]
-            boxes.append(Box(float(x), float(y), float(hx), float(hy)))
-    robot = model.body("robot")
-    w, _, _, z = robot.quat
-    start = (float(robot.pos[0]), float(robot.pos[1]), 2.0 * math.atan2(z, w))
-    goal = model.site("goal").pos
-    return Layout(tuple(boxes), start, (float(goal[0]), float(goal[1])), "default")
-
-
-def _is_descendant(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
-    while body > 0:
-        if body == ancestor:
-            return True
-        body = int(model.body_parentid[body])
-    return False
 
 
 def _pose(value: Any, n: int, label: str) -> tuple[float, ...]:

@@ -136,6 +136,18 @@ NAMED_LAYOUTS: dict[str, Layout] = {
 HELDOUT_LAYOUTS: tuple[str, ...] = tuple(n for n in NAMED_LAYOUTS if n.startswith("heldout_"))
 
 
+LAYOUT_NAMES: tuple[str, ...] = ("default", "random", *NAMED_LAYOUTS)
+"""Every layout name the env, `Config` and the scripts take: the scene file's own (`default`), one
+drawn at each reset (`random`), and the named layouts above."""
+
+
+def resolve_layout_name(name: str) -> str:
+    """`name` if it is a layout name, else ValueError listing the allowed ones."""
+    if name not in LAYOUT_NAMES:
+        raise ValueError(f"unknown layout {name!r}; allowed: {list(LAYOUT_NAMES)}")
+    return name
+
+
 def occupancy_grid(
     layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M, res_m: float = GRID_RESOLUTION_M
 ) -> tuple[np.ndarray, np.ndarray]:

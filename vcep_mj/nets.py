@@ -1,10 +1,16 @@
 """Small MLPs with a hand-written backward pass, and Adam, for K agents at once.
 
-Why not `nn.Module` + autograd: at 64-64 units and batch 64 a DDPG update is almost all per-op
-overhead (graph building, the autograd engine, `torch.optim`). Writing the three-layer backward out
-(it is short: see `StackedMLP.backward`) makes an update about 3x cheaper, and the same code trains
-K agents with stacked weights (`torch.baddbmm`), one slice per agent. The tests check the gradients
-against autograd and `Adam` against `torch.optim.Adam`.
+Two paths compute the same update:
+- the fast path: `StackedMLP.backward`, a hand-written backward pass, and `Adam.step` through
+  PyTorch's fused CPU Adam kernel. At 64-64 units and batch 64 a DDPG update is almost all per-op
+  overhead (graph building, the autograd engine, `torch.optim`); writing the backward out makes an
+  update 1.4x to 2.4x cheaper. It uses three private torch APIs (`torch._fused_adam_`,
+  `aten.tanh_backward`, `aten.threshold_backward`), and each new kind of layer needs its derivation;
+- the reference path: `StackedMLP.apply`, a plain differentiable forward pass for PyTorch's
+  autograd, and `Adam`'s plain-tensor arithmetic. Any layer added to `apply` works there at once.
+`FAST_PATH_AVAILABLE` says whether this torch has the private APIs; without them everything runs on
+the reference path (`vcep_mj.ddpg` says so once). The tests check the hand-written gradients
+against autograd and `Adam` against `torch.optim.Adam`, on both paths.
 
 Shapes: parameters `(K, P)` (row k is agent k), weights `(K, out, in)` and biases `(K, 1, out)` are
 views into them, inputs `(K, B, in)`.
@@ -16,6 +22,15 @@ import math
 
 import numpy as np
 import torch
+
+FAST_PATH_AVAILABLE = all(
+    (
+        hasattr(torch, "_fused_adam_"),
+        hasattr(torch.ops.aten, "tanh_backward"),
+        hasattr(torch.ops.aten, "threshold_backward"),
+    )
+)
+"""Whether this torch has the private APIs of the fast path (see the module docstring)."""
 
 
 class StackedMLP:
@@ -82,13 +97,32 @@ class StackedMLP:
             acts[-1] = x
         return x, acts
 
-    def forward_numpy(self, x: np.ndarray) -> np.ndarray:
-        """The same forward pass in NumPy on the same memory, `(K, B, in)` float32 -> `(K, B, out)`,
-        for acting: on one observation a torch call costs more than its arithmetic. Agrees with
-        `forward` to float rounding (tested)."""
+    def apply(self, flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """The forward pass with parameters `flat` (`(K, P)`, laid out like `self.flat`), in plain
+        differentiable ops: the reference path, for autograd. Equals `forward` to float rounding."""
+        params = self._views(flat)
         for j in range(self.n_layers):
-            x = np.matmul(x, self._numpy_t[j])
-            x += self._numpy[2 * j + 1]
+            x = torch.baddbmm(params[2 * j + 1], x, params[2 * j].transpose(1, 2))
+            if j < self.n_layers - 1:
+                x = torch.relu(x)
+        return torch.tanh(x) if self.tanh_output else x
+
+    def forward_numpy(self, x: np.ndarray, rows: int | list[int] | None = None) -> np.ndarray:
+        """The same forward pass in NumPy on the same memory, `(n, B, in)` float32 -> `(n, B, out)`,
+        for acting: on one observation a torch call costs more than its arithmetic. `rows` picks the
+        agents (an int: that one, n = 1; a list: those; None: all K). Agrees with `forward` to float
+        rounding (tested)."""
+        if rows is None:
+            weights_t, params = self._numpy_t, self._numpy
+        elif isinstance(rows, int):
+            weights_t = [w[rows : rows + 1] for w in self._numpy_t]
+            params = [p[rows : rows + 1] for p in self._numpy]
+        else:
+            weights_t = [w[rows] for w in self._numpy_t]
+            params = [p[rows] for p in self._numpy]
+        for j in range(self.n_layers):
+            x = np.matmul(x, weights_t[j])
+            x += params[2 * j + 1]
             if j < self.n_layers - 1:
                 np.maximum(x, 0.0, out=x)
         if self.tanh_output:
@@ -141,6 +175,10 @@ class StackedMLP:
     def select(self, index: torch.Tensor) -> StackedMLP:
         """A new stack of the agents (rows) in `index`, copied."""
         return self._with_flat(self.flat.index_select(0, index))
+
+    def assign_rows(self, index: torch.Tensor, other: StackedMLP) -> None:
+        """Copy the rows of `other` (a `select` of this stack) back into rows `index`, in place."""
+        self.flat[index] = other.flat
 
     @staticmethod
     def stack(nets: list[StackedMLP]) -> StackedMLP:
@@ -209,15 +247,32 @@ class Adam:
         """The step count of agent 0 (the only agent of a `DDPG`)."""
         return int(self.steps[0])
 
-    def step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
-        """One Adam step on each row of `param`, in place."""
+    def assign_rows(self, index: torch.Tensor, other: Adam) -> None:
+        """Copy the state of `other` (a `select` of this optimiser) back into rows `index`."""
+        self.m[index], self.v[index], self.steps[index] = other.m, other.v, other.steps
+
+    def step(self, param: torch.Tensor, grad: torch.Tensor, fused: bool = FAST_PATH_AVAILABLE) -> None:
+        """One Adam step on each row of `param`, in place: PyTorch's fused kernel, or (`fused=False`)
+        the same formula in plain tensor ops."""
         self.steps += 1
+        if not fused:
+            self._plain_step(param, grad)
+            return
         m, v, steps = self._rows
         torch._fused_adam_(
             list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps,
             lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
             amsgrad=False, maximize=False,
         )  # fmt: skip
+
+    def _plain_step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
+        """`torch.optim.Adam`'s arithmetic (its for-loop implementation), row by row at once."""
+        self.m.lerp_(grad, 1.0 - self.beta1)
+        self.v.mul_(self.beta2).addcmul_(grad, grad, value=1.0 - self.beta2)
+        t = self.steps.unsqueeze(1)
+        step_size = self.lr / (1.0 - self.beta1**t)
+        denom = (self.v.sqrt() / (1.0 - self.beta2**t).sqrt()).add_(self.eps)
+        param.addcdiv_(self.m * step_size, denom, value=-1.0)
 
     def state_dict(self) -> dict:
         """One agent's state (K = 1), as in checkpoint format 1: flat m and v, integer t."""

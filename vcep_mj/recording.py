@@ -389,7 +389,7 @@ def scene_update(base: Any) -> dict:
 def gl_available(width: int = 64, height: int = 64) -> tuple[bool, str]:
     """Can MuJoCo render offscreen here? Returns (ok, reason)."""
     try:
-        import mujoco
+        from vcep_mj._mj import mujoco
 
         model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
         with mujoco.Renderer(model, height, width) as renderer:

@@ -1,4 +1,9 @@
-"""The training and evaluation loops that scripts share: one episode at a time, nothing written to disk."""
+"""The training loop and the evaluation loop, shared by every script; nothing is written to disk here.
+
+`train_episodes` trains the K agents of one `DDPG` (K = 1: a single run), agent k on `envs[k]`: each
+env step one batched forward pass acts for all K and one stacked update trains all K.
+`evaluate` runs deterministic episodes of one policy.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ import numpy as np
 
 from vcep_mj import ENV_ID
 from vcep_mj.config import Config
-from vcep_mj.ddpg import DDPG, AgentStack
+from vcep_mj.ddpg import DDPG, Member
 from vcep_mj.layouts import shortest_path_length
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -69,7 +74,7 @@ def _spl(success: bool, shortest: float, actual: float) -> float:
 
 
 class _Tally:
-    """What an episode adds up to, step by step (shared by `run_episode` and `train_lockstep`)."""
+    """What an episode adds up to, step by step (shared by `run_episode` and `train_episodes`)."""
 
     def __init__(self, info: dict) -> None:
         self.t0 = time.perf_counter()
@@ -104,11 +109,10 @@ def run_episode(
     act: Callable[[np.ndarray], np.ndarray],
     seed: int | None,
     on_step: StepHook | None = None,
-    on_transition: Callable[[np.ndarray, np.ndarray, float, np.ndarray, bool], None] | None = None,
     episode: int = 0,
     spl: bool = False,
 ) -> EpisodeStats:
-    """Run one episode with `act`; `on_transition` sees (obs, action, reward, next_obs, terminated).
+    """Run one episode with `act` (no learning); `on_step` sees every step (recordings use it).
 
     With `spl`, the layout's shortest collision-free path is computed (tens of ms: evaluation only).
     """
@@ -121,8 +125,6 @@ def run_episode(
     while True:
         action = act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
-        if on_transition is not None:
-            on_transition(obs, action, reward, next_obs, terminated)
         if on_step is not None:
             on_step(env, action, reward, info)
         tally.add(reward, info)
@@ -132,100 +134,79 @@ def run_episode(
     return tally.stats(info, episode, shortest)
 
 
-def _with_learner_stats(stats: EpisodeStats, agent: DDPG) -> EpisodeStats:
-    stats.capacity = agent.buffer.capacity
-    stats.buffer_size = len(agent.buffer)
-    stats.batch_size = agent.batch_size
-    stats.critic_loss = agent.last_losses["critic_loss"]
-    stats.actor_loss = agent.last_losses["actor_loss"]
+def _with_learner_stats(stats: EpisodeStats, member: Member) -> EpisodeStats:
+    stats.capacity = member.buffer.capacity
+    stats.buffer_size = len(member.buffer)
+    stats.batch_size = member.batch_size
+    losses = member.last_losses
+    stats.critic_loss, stats.actor_loss = losses["critic_loss"], losses["actor_loss"]
     return stats
 
 
-def train_episode(env: gym.Env, agent: DDPG, episode: int, on_step: StepHook | None = None) -> EpisodeStats:
-    """One training episode (1-based `episode`): schedule, explore, store, learn."""
-    agent.begin_episode(episode)
-    stats = run_episode(
-        env,
-        lambda o: agent.act(o, explore=True),
-        seed=episode_seed(agent.cfg.seed, episode),
-        on_step=on_step,
-        on_transition=agent.observe,
-        episode=episode,
-    )
-    return _with_learner_stats(stats, agent)
-
-
-def train_lockstep(
-    envs: list[gym.Env],
-    agents: list[DDPG],
+def train_episodes(
+    envs: gym.Env | list[gym.Env],
+    agent: DDPG,
     first_episode: int,
     last_episode: int,
     on_episode: Callable[[int, EpisodeStats], None] | None = None,
 ) -> None:
-    """Train K agents, agent k on `envs[k]`, over episodes first..last, in lockstep: each env step
-    one batched forward pass acts for all K and one stacked update (`AgentStack`) trains all K.
+    """Train the K agents of `agent` over episodes first..last, agent k on `envs[k]` (one env for
+    K = 1), in lockstep: each env step one batched forward pass acts for all K and one stacked
+    update trains all K (`DDPG.learn`).
 
-    Agent k goes through exactly the steps of `train_episode` alone, in the same order, with its own
-    RNGs and buffer: the same episodes, noise and minibatches. Only floating-point rounding in the
-    batched matrix products could differ, and `StackedMLP` computes its one-output layers so that
-    it does not: tests/test_training.py checks that agents in lockstep equal agents alone bit for
-    bit (a BLAS that blocks batched products by K could break that). Episodes end at
-    different steps: an agent whose episode ends starts its next one at once; one past
-    `last_episode` leaves the stack. `on_episode(k, stats)` is called at the end of each episode
-    of agent k, with agent k's own networks up to date (so it may evaluate or checkpoint it).
+    Agent k goes through the steps of a run alone, in the same order, with its own RNGs and buffer:
+    schedule (`begin_episode`), reset with the episode's seed, act with noise, store, learn. Only
+    floating-point rounding of the batched products could differ, and `StackedMLP` computes its
+    one-output layers so that it does not: tests/test_training.py checks that agents trained
+    together equal agents alone bit for bit (a BLAS that blocks batched products by K could break
+    that). Episodes end at different steps: an agent whose episode ends starts its next one at once;
+    one past `last_episode` stops acting and learning. `on_episode(k, stats)` is called at the end
+    of each episode of agent k (it may evaluate or checkpoint agent k, or raise to stop).
     """
-    if len(envs) != len(agents) or not agents:
-        raise ValueError(f"need one env per agent, got {len(envs)} envs for {len(agents)} agents")
+    envs = [envs] if isinstance(envs, gym.Env) else list(envs)
+    if len(envs) != agent.k:
+        raise ValueError(f"need one env per agent, got {len(envs)} envs for {agent.k} agents")
     if last_episode < first_episode:
         return
-    episode = [first_episode] * len(agents)
-    obs: list[np.ndarray] = [np.empty(0)] * len(agents)
-    tallies: list[_Tally | None] = [None] * len(agents)
+    episode = [first_episode] * agent.k
+    obs: list[np.ndarray] = [np.empty(0)] * agent.k
+    tallies: list[_Tally] = [None] * agent.k  # type: ignore[list-item]
 
     def start(k: int) -> None:
-        agents[k].begin_episode(episode[k])
-        obs[k], info = envs[k].reset(seed=episode_seed(agents[k].cfg.seed, episode[k]))
+        agent.begin_episode(episode[k], k)
+        obs[k], info = envs[k].reset(seed=episode_seed(agent.members[k].cfg.seed, episode[k]))
         tallies[k] = _Tally(info)
 
-    for k in range(len(agents)):
+    for k in range(agent.k):
         start(k)
-    stack = AgentStack(agents)
-    active = list(range(len(agents)))  # agent index of each stack row
-    gradient_steps = agents[0].cfg.gradient_steps
+    active = list(range(agent.k))  # the agents still training
     while active:
-        policy = stack.actor.forward_numpy(np.stack([obs[k] for k in active])[:, None, :])
-        learners, ended = [], []
+        actions = agent.act(np.stack([obs[k] for k in active]), explore=True, agents=active)
+        ended = []
         for j, k in enumerate(active):
-            agent = agents[k]
-            action = agent.random_action() if agent.warming_up else agent.add_noise(policy[j, 0])
-            next_obs, reward, terminated, truncated, info = envs[k].step(action)
-            agent.store(obs[k], action, reward, next_obs, terminated)
+            next_obs, reward, terminated, truncated, info = envs[k].step(actions[j])
+            agent.store(k, obs[k], actions[j], reward, next_obs, terminated)
             tallies[k].add(reward, info)
             obs[k] = next_obs
-            if agent.ready_to_learn:
-                learners.append(j)
             if terminated or truncated:
-                ended.append((j, info))
-        for _ in range(gradient_steps):
-            if learners:
-                stack.update(learners)
-        leaving = []
-        for j, info in ended:
-            k = active[j]
-            stack.scatter(j)
-            stats = _with_learner_stats(tallies[k].stats(info, episode[k]), agents[k])
+                ended.append((k, info))
+        agent.learn(active)
+        for k, info in ended:
+            stats = _with_learner_stats(tallies[k].stats(info, episode[k]), agent.members[k])
             if on_episode is not None:
                 on_episode(k, stats)
             episode[k] += 1
             if episode[k] > last_episode:
-                leaving.append(j)
+                active.remove(k)
             else:
                 start(k)
-        if leaving:
-            keep = [j for j in range(len(active)) if j not in leaving]
-            active = [active[j] for j in keep]
-            if keep:
-                stack = stack.subset(keep)
+
+
+def train_episode(env: gym.Env, agent: DDPG, episode: int) -> EpisodeStats:
+    """One training episode (1-based `episode`) of a K = 1 learner: `train_episodes` for one episode."""
+    out: list[EpisodeStats] = []
+    train_episodes([env], agent, episode, episode, lambda _k, s: out.append(s))
+    return out[0]
 
 
 def evaluate(

@@ -18,13 +18,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from vcep_mj.study import Job, checkpoint_path, code_fingerprint, group_jobs, group_work, run_group
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, allow_nan=True))
-    os.replace(tmp, path)
+from vcep_mj.fileio import atomic_write_json
+from vcep_mj.study.plan import Job, checkpoint_path, code_fingerprint, group_jobs, group_work
+from vcep_mj.study.worker import run_group
 
 
 class LocalBackend:
@@ -165,7 +161,7 @@ def run_study(
 
     def on_done(job_id: str, result: dict | None, error: str | None) -> None:
         if result is not None:
-            _write_json(job_dir / f"{job_id}.json", result)
+            atomic_write_json(job_dir / f"{job_id}.json", result, indent=None)
             results[job_id] = result
             log(
                 f"[{len(results)}/{len(jobs)}] {job_id}: {result['wall_s']:.0f} s "

@@ -7,53 +7,56 @@ Work plan (only the work that is needed):
   same capacity C0, same batch, same noise, same episodes). So the `other` run of budget B starts
   from the `nature` checkpoint after B/2 episodes and trains only the remaining B/2 episodes with
   the doubled capacity. `tests/test_study.py` checks that this equals an `other` run from scratch.
-Per seed that is 2 max(B) + sum(B)/2 episodes instead of 2 max(B) + 2 sum(B)... (3 x 5100 = 15,300
-for the paper's budgets, against 6,550 here).
+Per seed that is 2 max(B) + sum(B)/2 training episodes (nature and vcep chains of max(B) each,
+and the second halves of the `other` runs), instead of 3 sum(B) when every run starts from scratch:
+6,550 instead of 15,300 for the paper's budgets.
 
 Jobs that differ only in their seed run as one group in one worker process (`group_jobs`): the
-group's agents step their envs together and share one batched forward pass and one stacked update
-per env step (`vcep_mj.training.train_lockstep`). On the default 64-64 networks that is 1.6x the
-throughput of one seed at a time (`scripts/bench_lockstep.py`), and each agent computes exactly what
-it would alone: `tests/test_training.py` checks that bit for bit.
+group's agents are one stacked `DDPG` that steps their envs together, one batched forward pass and
+one stacked update per env step (`vcep_mj.training.train_episodes`). On the default 64-64 networks
+that is 1.77x the throughput of one seed at a time (`scripts/bench_lockstep.py`, README), and each
+agent computes exactly what it would alone: `tests/test_training.py` checks that bit for bit.
 
-This module is what decides a job's numbers, and is part of the code fingerprint stored with
-every result; how jobs are run (local processes, Ray) is `vcep_mj.backends`, reading the results
-is `vcep_mj.results`.
+This module and `vcep_mj.study.worker` decide a job's numbers, and are part of the code
+fingerprint stored with every result; how jobs are run (local processes, Ray) is
+`vcep_mj.study.backends`, reading the results `vcep_mj.study.results` and `vcep_mj.study.report`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from vcep_mj.config import Config
 
 PAPER_BUDGETS = (100, 500, 1000, 1500, 2000)
-# The files whose contents decide a job's numbers; a finished job is reused only under the same ones.
-# (vcep_mj/backends.py and vcep_mj/results.py run and read jobs: they are not among them.)
+# The files (under vcep_mj/) whose contents decide a job's numbers; a finished job is reused only
+# under the same ones. (study/backends.py, results.py and report.py run and read jobs: not among them.)
 _CODE_FILES = (
+    "_mj.py",
     "env.py",
+    "scene.py",
     "layouts.py",
     "baseline.py",
     "buffer.py",
     "nets.py",
     "ddpg.py",
+    "checkpoint.py",
     "training.py",
     "config.py",
-    "study.py",
+    "study/plan.py",
+    "study/worker.py",
 )
 
 
 def code_fingerprint() -> str:
     """SHA-256 over the training code and the MJCF models (stored with every job result)."""
-    import hashlib
-
-    root = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for path in [root / name for name in _CODE_FILES] + sorted((root.parent / "models").glob("*.xml")):
+    for path in [package / name for name in _CODE_FILES] + sorted((package.parent / "models").glob("*.xml")):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
@@ -137,7 +140,7 @@ def job_config(job: Job) -> Config:
 
 def group_jobs(jobs: list[Job], size: int) -> list[list[Job]]:
     """Jobs that differ only in their seed, in groups of at most `size`: each group trains in one
-    process, its agents in lockstep (`vcep_mj.training.train_lockstep`)."""
+    process, its agents in lockstep (`vcep_mj.training.train_episodes`)."""
     if int(size) != size or size < 1:
         raise ValueError(f"group size must be an integer >= 1, got {size!r}")
     kinds: dict[str, list[Job]] = {}
@@ -150,79 +153,3 @@ def group_jobs(jobs: list[Job], size: int) -> list[list[Job]]:
 def group_work(group: list[Job]) -> int:
     """Training episodes of a group, to start the longest groups first."""
     return sum(j.last_episode - j.first_episode + 1 for j in group)
-
-
-def run_job(job_dict: dict, study_dir: str) -> dict:
-    """Train one job alone (a group of one)."""
-    return run_group([job_dict], study_dir)[0]
-
-
-def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
-    """Train a group of jobs that differ only in seed, in lockstep, and evaluate each at its
-    budgets; one result per job. Runs in a worker process."""
-    import torch
-
-    from vcep_mj.buffer import safe_torch_load
-    from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import evaluate, make_env, train_lockstep
-
-    code = code_fingerprint()  # the code that runs, read before it runs
-    jobs = [Job(**d) for d in job_dicts]
-    first, last = jobs[0].first_episode, jobs[0].last_episode
-    if any((j.first_episode, j.last_episode) != (first, last) for j in jobs):
-        raise ValueError("a group's jobs must cover the same episodes")
-    cfgs = [job_config(j) for j in jobs]
-    torch.set_num_threads(max(1, cfgs[0].torch_threads))
-    t0 = time.perf_counter()
-    envs = [make_env(cfg) for cfg in cfgs]
-    obs_dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
-    agents = [DDPG(obs_dim, act_dim, cfg) for cfg in cfgs]
-    for job, agent in zip(jobs, agents, strict=True):
-        if job.start_checkpoint:
-            agent.load_state_dict(safe_torch_load(job.start_checkpoint))  # nature's state, other's schedule
-            if agent.episode != job.first_episode - 1:
-                raise RuntimeError(
-                    f"checkpoint {job.start_checkpoint} is at episode {agent.episode}, not {job.first_episode - 1}"
-                )
-    # Evaluation resets every episode from its own seed, so the group can share these envs.
-    eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
-    keys = ("episode", "return", "success", "collisions", "capacity", "steps")
-    curves: list[dict[str, list]] = [{key: [] for key in keys} for _ in jobs]
-    evals: list[dict[str, dict]] = [{} for _ in jobs]
-
-    def on_episode(k: int, s) -> None:
-        job, agent = jobs[k], agents[k]
-        values = (s.episode, s.episode_return, int(s.success), s.collisions, s.capacity, s.steps)
-        for key, value in zip(keys, values, strict=True):
-            curves[k][key].append(value)
-        if s.episode in job.checkpoint_at:
-            path = checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            agent.save(path)
-        if s.episode in job.eval_at:
-            evals[k][str(s.episode)] = {
-                layout: evaluate(e, agent.act, cfgs[k].eval_episodes, cfgs[k].seed) for layout, e in eval_envs.items()
-            }
-
-    label = jobs[0].job_id if len(jobs) == 1 else f"{jobs[0].job_id} and {len(jobs) - 1} more seeds"
-
-    def on_episode_with_progress(k: int, s) -> None:
-        on_episode(k, s)
-        if k == 0 and (s.episode % 100 == 0 or s.episode == last):
-            print(f"  {label}: episode {s.episode} of {first}..{last}, {time.perf_counter() - t0:.0f} s", flush=True)
-
-    train_lockstep(envs, agents, first, last, on_episode_with_progress)
-    wall = time.perf_counter() - t0
-    ids = [j.job_id for j in jobs]
-    return [
-        {
-            "job": dataclasses.asdict(job),
-            "code": code,
-            "curve": curves[k],
-            "evals": evals[k],
-            "wall_s": wall,  # the group's: its jobs ran together
-            "group": ids,
-            "env_steps": int(sum(curves[k]["steps"])),
-        }
-        for k, job in enumerate(jobs)
-    ]

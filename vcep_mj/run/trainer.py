@@ -1,0 +1,203 @@
+"""A training run: the loop of `vcep_mj.training` filling a `RunFolder`, with TensorBoard, a
+progress bar, periodic evaluations (recorded to mp4 and MCAP), checkpoints, signals and resume.
+
+`Run.create(path, cfg)` starts a run, `Run.resume(path)` continues one from its last checkpoint;
+`run.train()` trains to the end of the budget. SIGINT or SIGTERM finishes the current episode,
+saves a checkpoint and raises `Interrupted` (a second Ctrl-C stops at once; the last checkpoint
+still stands). The resumed run equals the uninterrupted one (tests/test_train_script.py).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import torch
+
+from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.config import Config
+from vcep_mj.ddpg import DDPG
+from vcep_mj.errors import CheckpointError, RunFolderError
+from vcep_mj.recording import EpisodeRecorder, gl_available
+from vcep_mj.run.folder import RunFolder
+from vcep_mj.training import EpisodeStats, evaluate, make_env, train_episodes
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM stopped the run; a checkpoint of the last finished episode was saved."""
+
+
+class Run:
+    """One agent's training run in a folder. `Run.create(...)` for a new run, `Run.resume(...)` to continue one."""
+
+    def __init__(
+        self, folder: RunFolder, cfg: Config, agent: DDPG, env: gym.Env, start_episode: int, log=print
+    ) -> None:
+        self.folder, self.cfg, self.agent, self.env = folder, cfg, agent, env
+        self.dir = folder.path
+        self.start_episode, self.log = start_episode, log
+        self.stop_signal: str | None = None
+        self._saved_episode = -1
+        self.videos = cfg.video
+        if self.videos:
+            ok, reason = gl_available()
+            if not ok:
+                self.videos = False
+                self.log(f"note: videos and MCAP camera frames are off: no OpenGL for offscreen rendering ({reason})")
+        render = "rgb_array" if self.videos else None
+        self.eval_envs = {
+            layout: make_env(cfg, layout=layout, render_mode=render, width=cfg.video_width, height=cfg.video_height)
+            for layout in cfg.eval_layouts
+        }
+
+    # ------------------------------------------------------------------------------ creation
+    @classmethod
+    def create(cls, run_dir: str | Path, cfg: Config, overwrite: bool = False, log=print) -> Run:
+        folder = RunFolder(run_dir)
+        folder.create(cfg, overwrite=overwrite)
+        torch.set_num_threads(max(1, cfg.torch_threads))
+        env = make_env(cfg)  # the training env, also read for the agent's sizes
+        agent = DDPG(env.observation_space.shape[0], env.action_space.shape[0], cfg)
+        run = cls(folder, cfg, agent, env, start_episode=1, log=log)
+        run._write_baseline()
+        return run
+
+    @classmethod
+    def resume(cls, run_dir: str | Path, log=print) -> Run:
+        folder = RunFolder(run_dir)
+        cfg = folder.read_config()
+        folder.check_writable()
+        torch.set_num_threads(max(1, cfg.torch_threads))
+        env = make_env(cfg)
+        try:
+            agent, _ = DDPG.load(folder.last_checkpoint, env.observation_space.shape[0], env.action_space.shape[0])
+        except CheckpointError as err:
+            raise RunFolderError(str(err)) from None
+        for p in folder.prepare_resume(agent.episode):
+            log(f"removed half-written {p.name}")
+        return cls(folder, cfg, agent, env, start_episode=agent.episode + 1, log=log)
+
+    # ------------------------------------------------------------------------------ training
+    def train(self, progress: bool = True) -> dict[str, Any]:
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        tb = SummaryWriter(str(self.folder.tb), purge_step=self.start_episode)
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        t_start = time.perf_counter()
+        totals = {"steps": 0}
+        last_eval: dict[str, Any] = {}
+        bar = tqdm(
+            initial=self.start_episode - 1, total=cfg.episodes, disable=not progress, unit="ep", dynamic_ncols=True
+        )
+
+        def on_episode(_k: int, stats: EpisodeStats) -> None:
+            nonlocal last_eval
+            episode = stats.episode
+            totals["steps"] += stats.steps
+            self.folder.append_metrics(stats)
+            self._tb_train(tb, stats)
+            sps = totals["steps"] / max(time.perf_counter() - t_start, 1e-9)
+            bar.update(1)
+            bar.set_postfix(
+                ret=f"{stats.episode_return:.1f}",
+                ok=int(stats.success),
+                col=stats.collisions,
+                cap=stats.capacity,
+                buf=stats.buffer_size,
+                sps=f"{sps:.0f}",
+                refresh=False,
+            )
+            tb.add_scalar("speed/env_steps_per_s", sps, episode)
+            last = episode == cfg.episodes
+            if last or (cfg.eval_every and episode % cfg.eval_every == 0):
+                last_eval = self._evaluate(episode, tb)
+            if last or (cfg.checkpoint_every and episode % cfg.checkpoint_every == 0) or self.stop_signal:
+                self._checkpoint(episode)
+            if self.stop_signal:
+                raise Interrupted
+
+        try:
+            train_episodes([self.env], self.agent, self.start_episode, cfg.episodes, on_episode)
+        except Interrupted:
+            if self._saved_episode != self.agent.episode:
+                self._checkpoint(self.agent.episode)
+            self.log(f"\n{self.stop_signal}: stopped after episode {self.agent.episode}; checkpoint saved.")
+            raise
+        finally:
+            bar.close()
+            for s, h in previous.items():
+                signal.signal(s, h)
+            tb.close()
+        wall = time.perf_counter() - t_start
+        summary = {
+            "episodes": cfg.episodes,
+            "wall_s_this_session": wall,
+            "env_steps_this_session": totals["steps"],
+            "env_steps_per_s": totals["steps"] / max(wall, 1e-9),
+            "final_eval": last_eval,
+        }
+        self.folder.write_json("summary.json", summary)
+        return summary
+
+    def _on_signal(self, signum, frame) -> None:
+        self.stop_signal = signal.Signals(signum).name
+        # A second Ctrl-C stops at once (the last checkpoint still stands).
+        signal.signal(signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler)
+
+    def _checkpoint(self, episode: int) -> None:
+        self._saved_episode = episode
+        for path in self.folder.checkpoint_paths(episode):
+            self.agent.save(path)
+
+    def _tb_train(self, tb, s: EpisodeStats) -> None:
+        ep = s.episode
+        tb.add_scalar("train/return", s.episode_return, ep)
+        tb.add_scalar("train/success", float(s.success), ep)
+        tb.add_scalar("train/collisions", s.collisions, ep)
+        tb.add_scalar("train/steps", s.steps, ep)
+        tb.add_scalar("buffer/capacity", s.capacity, ep)
+        tb.add_scalar("buffer/size", s.buffer_size, ep)
+        if not math.isnan(s.critic_loss):
+            tb.add_scalar("loss/critic", s.critic_loss, ep)
+            tb.add_scalar("loss/actor", s.actor_loss, ep)
+
+    def _evaluate(self, episode: int, tb) -> dict[str, Any]:
+        results = {}
+        every = self.cfg.video_every
+        mp4 = self.videos and (every == 0 or episode % every == 0 or episode == self.cfg.episodes)
+        for layout, env in self.eval_envs.items():
+            recorder = EpisodeRecorder(
+                self.folder.video_stem(episode, layout),
+                video=mp4,
+                mcap=self.cfg.video,
+                mcap_images=self.cfg.mcap_images and self.videos,
+                capacity=self.agent.buffer.capacity,
+                buffer_size=len(self.agent.buffer),
+            )
+
+            def hook(env_, action, reward, info, _rec=recorder):
+                if self.stop_signal:
+                    raise Interrupted
+                _rec(env_, action, reward, info)
+
+            with recorder:
+                summary = evaluate(env, self.agent.policy(), self.cfg.eval_episodes, self.cfg.seed, on_step_first=hook)
+            self.folder.append_eval(episode, layout, summary)
+            for key in ("success_rate", "collisions", "spl", "return", "path_length_m"):
+                tb.add_scalar(f"eval/{layout}/{key}", summary[key], episode)
+            results[layout] = summary
+        return results
+
+    def _write_baseline(self) -> None:
+        policy = ScriptedPolicy()
+        out = {
+            layout: evaluate(env, policy, self.cfg.eval_episodes, self.cfg.seed, reset_policy=policy.reset)
+            for layout, env in self.eval_envs.items()
+        }
+        self.folder.write_json("baseline.json", out)

@@ -1,0 +1,342 @@
+"""The study's report: tables, verdicts, figures and the Markdown/CSV files, from the job results.
+
+`write_report(...)` is what `scripts/compare.py` calls after the jobs have run; every function here
+is importable on its own (tests/test_report.py). Statistics: `vcep_mj.study.stats`; the results by
+variant and budget: `vcep_mj.study.results.assemble`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vcep_mj.fileio import append_line, atomic_write_text
+from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint
+from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix
+from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
+
+COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
+
+
+def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for b in budgets:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        window = max(1, b // 20)
+        for v in variants:
+            curves = data[f"{v}/{b}"]["returns"]
+            if curves.size == 0:
+                continue
+            mean, lo, hi = mean_ci(smooth(curves, window))
+            x = np.arange(1, curves.shape[1] + 1)
+            ax.plot(x, mean, color=COLORS[v], label=f"DDPG-{v} ({curves.shape[0]} seeds)")
+            ax.fill_between(x, lo, hi, color=COLORS[v], alpha=0.2)
+        ax.set_xlabel("training episode")
+        ax.set_ylabel(f"episode reward (moving average of {window})")
+        ax.set_title(f"Training {b} episodes: mean and 95% t-interval over seeds")
+        ax.legend()
+        fig.tight_layout()
+        path = out / f"reward_{b}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    top = max(budgets)
+    for v in variants:
+        caps = data[f"{v}/{top}"]["capacity"]
+        if caps.size:
+            ax.plot(np.arange(1, caps.shape[1] + 1), caps[0], color=COLORS[v], label=f"DDPG-{v}")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("replay capacity (transitions)")
+    ax.set_title(f"Replay capacity over {top} episodes")
+    ax.legend()
+    fig.tight_layout()
+    path = out / "capacity.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+    return paths
+
+
+def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
+    """The scripted baseline (the paper's rules) under the same evaluation protocol, per seed."""
+    from vcep_mj.baseline import ScriptedPolicy
+    from vcep_mj.config import Config
+    from vcep_mj.training import evaluate, make_env
+
+    cfg = Config.from_dict({**Config().to_dict(), **overrides})
+    envs = {layout: make_env(cfg, layout=layout) for layout in cfg.eval_layouts}
+    out = []
+    for seed in seeds:
+        policy = ScriptedPolicy()
+        out.append(
+            {
+                "seed": seed,
+                **{
+                    lay: evaluate(e, policy, cfg.eval_episodes, seed, reset_policy=policy.reset)
+                    for lay, e in envs.items()
+                },
+            }
+        )
+    return out
+
+
+def training_reward(data: dict, variant: str, budget: int) -> np.ndarray:
+    """(seeds, 1): reward per training episode averaged over the budget's episodes, exploration
+    noise included: the paper's cumulative reward (its Figs. 3 to 7), divided by the budget."""
+    curves = data[f"{variant}/{budget}"]["returns"]
+    return curves.mean(axis=1, keepdims=True) if curves.size else np.empty((0, 1))
+
+
+def training_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> tuple[dict, list[str]]:
+    """The paper's measure per variant and budget: CSV columns by (variant, budget), Markdown lines."""
+    columns: dict[tuple[str, int], dict] = {}
+    lines = [
+        "| variant | budget | seeds | reward per training episode | P(vcep > this), training reward |",
+        "|---|---|---|---|---|",
+    ]
+    for b in budgets:
+        vcep = training_reward(data, "vcep", b) if "vcep" in variants else np.empty((0, 1))
+        for v in variants:
+            scores = training_reward(data, v, b)
+            if not len(scores):
+                continue
+            est, lo, hi = stratified_bootstrap_ci(scores, iqm, reps=reps)
+            col = {"train_reward": est, "train_reward_lo": lo, "train_reward_hi": hi}
+            poi = ""
+            if v != "vcep" and len(vcep):
+                p, plo, phi = probability_of_improvement(vcep, scores, reps=reps)
+                col.update({"p_vcep_better_train": p, "p_vcep_better_train_lo": plo, "p_vcep_better_train_hi": phi})
+                poi = fmt_ci(p, plo, phi)
+            columns[(v, b)] = col
+            lines.append(f"| DDPG-{v} | {b} | {len(scores)} | {fmt_ci(est, lo, hi)} | {poi} |")
+    return columns, lines
+
+
+def tables(
+    data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int, baseline: list[dict]
+):
+    """Rows for the CSV and Markdown lines for one set of layouts."""
+    rows, lines = [], []
+    head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | P(vcep > this), return |"
+    lines += [head, "|" + "---|" * (len(METRICS) + 4)]
+    cells, row = [], {"variant": "scripted_baseline", "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
+    for metric in METRICS:
+        est, lo, hi = stratified_bootstrap_ci(score_matrix(baseline, layouts, metric), iqm, reps=reps)
+        row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+        cells.append(fmt_ci(est, lo, hi))
+    lines.append(f"| scripted baseline | (none) | {len(baseline)} | " + " | ".join(cells) + " | |")
+    rows.append(row)
+    for b in budgets:
+        vcep_return = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return") if "vcep" in variants else None
+        for v in variants:
+            evals = data[f"{v}/{b}"]["evals"]
+            if not evals:
+                lines.append(f"| DDPG-{v} | {b} | 0 | " + " | ".join("n/a" for _ in METRICS) + " | |")
+                continue
+            cells, row = [], {"variant": v, "budget": b, "seeds": len(evals), "layouts": " ".join(layouts)}
+            for metric in METRICS:
+                est, lo, hi = stratified_bootstrap_ci(score_matrix(evals, layouts, metric), iqm, reps=reps)
+                row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+                cells.append(fmt_ci(est, lo, hi))
+            poi = ""
+            if vcep_return is not None and v != "vcep" and len(vcep_return):
+                p, lo, hi = probability_of_improvement(vcep_return, score_matrix(evals, layouts, "return"), reps=reps)
+                row.update({"p_vcep_better": p, "p_vcep_better_lo": lo, "p_vcep_better_hi": hi})
+                poi = fmt_ci(p, lo, hi)
+            lines.append(f"| DDPG-{v} | {b} | {len(evals)} | " + " | ".join(cells) + f" | {poi} |")
+            rows.append(row)
+    return rows, lines
+
+
+def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
+    """Plain sentences: does vcep beat each of the others, budget by budget? `scores(variant,
+    budget)` gives a (seeds, tasks) matrix."""
+    out = []
+    for b in budgets:
+        v = scores("vcep", b)
+        for other in ("nature", "other"):
+            o = scores(other, b)
+            if not len(v) or not len(o):
+                continue
+            p, lo, hi = probability_of_improvement(v, o, reps=reps)
+            if lo > 0.5:
+                word = "better than"
+            elif hi < 0.5:
+                word = "worse than"
+            else:
+                word = "not distinguishable from"
+            out.append(f"- {b} episodes: vcep is {word} {other} (P(vcep > {other}) = {fmt_ci(p, lo, hi)}).")
+    return out
+
+
+def result_groups(results: dict[str, dict]) -> dict[tuple, list[dict]]:
+    """Results by the group of seeds that trained together (a job alone is a group of one); a
+    group's jobs share its wall time."""
+    groups: dict[tuple, list[dict]] = {}
+    for job_id, r in results.items():
+        groups.setdefault(tuple(r.get("group", [job_id])), []).append(r)
+    return groups
+
+
+def wall_table(groups: dict[tuple, list[dict]]) -> list[str]:
+    """One row per group of seeds trained together."""
+    lines = [
+        "Seeds of one job trained together in one worker process share its wall time.",
+        "",
+        "| jobs | episodes each | env steps | wall time (s) |",
+        "|---|---|---|---|",
+    ]
+    for ids, rs in sorted(groups.items(), key=lambda g: -g[1][0]["wall_s"]):
+        job = rs[0]["job"]
+        name = ids[0] if len(ids) == 1 else f"{ids[0]} ... {ids[-1]} ({len(ids)} seeds)"
+        episodes = job["last_episode"] - job["first_episode"] + 1
+        lines.append(f"| {name} | {episodes} | {sum(r['env_steps'] for r in rs):,} | {rs[0]['wall_s']:.0f} |")
+    return lines
+
+
+def invocation_lines(log_path: Path) -> list[str]:
+    """The recorded invocations that computed jobs under the current code, one line each."""
+    if not log_path.exists():
+        return []
+    code, out = code_fingerprint(), []
+    for line in log_path.read_text().splitlines():
+        r = json.loads(line)
+        if r.get("code") != code:
+            continue
+        note = f" ({r['source']})" if r.get("source") else ""
+        out.append(
+            f"- Computed by: {r['date']}, `{r['command']}`: {r['jobs_run']} jobs in {r['wall_min']} min on "
+            f"{r['workers']} workers, groups of up to {r['group_size']} seeds ({r['machine']}){note}."
+        )
+    return out
+
+
+def record_invocation(log_path: Path, command: str, jobs_run: int, wall_s: float, workers, group_size: int) -> None:
+    """Append one line to `jobs/invocations.jsonl`: an invocation that computed jobs, and how long it took."""
+    record = {
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "command": command,
+        "jobs_run": jobs_run,
+        "wall_min": round(wall_s / 60, 1),
+        "workers": workers,
+        "group_size": group_size,
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "code": code_fingerprint(),
+    }
+    append_line(log_path, json.dumps(record))
+
+
+def csv_text(rows: list[dict]) -> str:
+    fields = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("variant", "budget"), k))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields)
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def write_report(
+    out: Path,
+    results: dict[str, dict],
+    errors: dict[str, str],
+    *,
+    variants: list[str],
+    seeds: list[int],
+    budgets: list[int],
+    overrides: dict,
+    n_jobs: int,
+    n_episodes: int,
+    jobs_run: int,
+    wall: float,
+    workers,
+    group_size: int,
+    command: str,
+    reps: int,
+    report_path: Path | None = None,
+) -> str:
+    """Figures, `results.csv` and `results.md` in the study folder `out` (and with `report_path`,
+    the report and copies of its figures there too); returns the report's Markdown."""
+    import matplotlib
+    import torch
+
+    from vcep_mj._mj import mujoco
+
+    data = assemble(results, variants, seeds, budgets)
+    figs = figures(data, variants, budgets, out)
+    held_out = tuple(lay for lay in EVAL_LAYOUTS if lay.startswith("heldout_"))
+    baseline = baseline_evals(seeds, overrides)
+    rows_train, md_train = tables(data, variants, budgets, ("default",), reps, baseline)
+    curve_columns, md_curve = training_table(data, variants, budgets, reps)
+    for row in rows_train:
+        row.update(curve_columns.get((row["variant"], row["budget"]), {}))
+    rows_held, md_held = tables(data, variants, budgets, held_out, reps, baseline)
+    atomic_write_text(out / "results.csv", csv_text(rows_train + rows_held))
+
+    groups = result_groups(results)
+    group_walls = [rs[0]["wall_s"] for rs in groups.values()]  # each group's wall time once
+    lines = [
+        "# The paper's comparison, with seeds and confidence intervals",
+        "",
+        f"Generated by `{command}`. Every number below comes from that command.",
+        "",
+        f"- Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}; Python "
+        f"{platform.python_version()}, mujoco {mujoco.__version__}, torch {torch.__version__}, numpy "
+        f"{np.__version__}, matplotlib {matplotlib.__version__}.",
+        f"- Study: variants {', '.join(variants)}; budgets {', '.join(map(str, budgets))} episodes; "
+        f"seeds {seeds[0]}..{seeds[-1]}; {n_jobs} jobs, {n_episodes} training episodes "
+        f"(prefix sharing: see `vcep_mj/study/plan.py`).",
+        f"- Wall time: this invocation ran {jobs_run} jobs in {wall / 60:.1f} min on "
+        f"{workers} workers, up to {group_size} seeds in lockstep per worker; "
+        f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
+        f"of worker time (per group {min(group_walls, default=0):.0f} to {max(group_walls, default=0):.0f} s), "
+        f"{sum(group_walls) / 60 / (os.cpu_count() or 1):.1f} min on this machine's {os.cpu_count()} cores at best.",
+        *invocation_lines(out / "jobs" / "invocations.jsonl"),
+        f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
+        "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
+        "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
+        "the probability that a vcep seed beats a seed of that variant on evaluation return. The "
+        "scripted baseline (the paper's section II rules plus turning to the goal) runs the same "
+        "evaluation episodes.",
+        "",
+    ]
+    if errors:
+        lines += ["## Failed jobs", ""] + [f"- `{k}`: {v}" for k, v in sorted(errors.items())] + [""]
+
+    def eval_return(v: str, b: int) -> np.ndarray:
+        return score_matrix(data[f"{v}/{b}"]["evals"], ("default",), "return")
+
+    none = ["- (needs vcep and another variant)"]
+    lines += ["## Verdict on the paper's claim (training layout)", ""]
+    lines += ["The paper's measure: reward earned over the budget's training episodes (exploration on).", ""]
+    lines += verdict(data, budgets, lambda v, b: training_reward(data, v, b), reps) or none
+    lines += ["", "What was learned: return of the final deterministic evaluation.", ""]
+    lines += verdict(data, budgets, eval_return, reps) or none
+    lines += ["", "## Reward during training (the paper's measure)", ""] + md_curve
+    lines += ["", "## Training layout (`default`), final deterministic evaluation", ""] + md_train
+    lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
+    lines += ["", "## Wall time per run", ""] + wall_table(groups)
+    lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
+    report = "\n".join(lines) + "\n"
+    atomic_write_text(out / "results.md", report)
+    if report_path is not None:
+        # The report and copies of its figures, side by side.
+        fig_dir = report_path.parent / (report_path.stem.lower() + "_figures")
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        for f in figs:
+            shutil.copyfile(f, fig_dir / f.name)
+        atomic_write_text(report_path, report.replace("](", f"]({fig_dir.name}/"))
+    return report
