@@ -11,7 +11,7 @@ from gymnasium import spaces
 from vcep_mj.buffer import Batch
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
-from vcep_mj.nets import StackedMLP
+from vcep_mj.nets import FAST_PATH_AVAILABLE, StackedMLP
 from vcep_mj.training import make_env, train_episode
 
 TINY = dict(episodes=6, max_episode_steps=25, learning_starts=40, batch_size=16, hidden_sizes=(16, 16), buffer_c0=60)
@@ -175,3 +175,38 @@ def test_ddpg_solves_a_small_1d_control_task():
         for _ in range(15):
             obs, *_ = env.step(agent.act(obs))
         assert abs(obs[0]) < 0.1, x0
+
+
+def test_autograd_reference_path_matches_the_fast_path():
+    # The same agent on the same batches, one with the hand-written backward pass and fused Adam,
+    # one with autograd and plain-tensor Adam: equal to float rounding after many updates.
+    fast = DDPG(6, 1, Config(seed=2))
+    ref = DDPG(6, 1, Config(seed=2, autograd=True))
+    assert ref.autograd and (fast.autograd == (not FAST_PATH_AVAILABLE))
+    for i in range(30):
+        batch = _batch(seed=i)
+        fast.update(batch)
+        ref.update(batch)
+        for name in ("critic_loss", "actor_loss"):
+            assert ref.last_losses[name] == pytest.approx(fast.last_losses[name], rel=1e-4, abs=1e-6)
+    for net in ("actor", "critic", "actor_target", "critic_target"):
+        torch.testing.assert_close(getattr(ref, net).flat, getattr(fast, net).flat, rtol=1e-4, atol=1e-5)
+
+
+def test_autograd_path_trains_through_the_loop():
+    cfg = Config(seed=1, autograd=True, **TINY)
+    agent = DDPG(6, 1, cfg)
+    env = make_env(cfg)
+    rows = [train_episode(env, agent, ep) for ep in range(1, 4)]
+    assert agent.updates > 0 and np.isfinite(rows[-1].critic_loss)
+
+
+def test_without_the_private_torch_apis_the_reference_path_is_used(monkeypatch):
+    import vcep_mj.ddpg as ddpg_module
+
+    monkeypatch.setattr(ddpg_module, "FAST_PATH_AVAILABLE", False)
+    with pytest.warns(RuntimeWarning, match="autograd reference path"):
+        agent = ddpg_module.DDPG(6, 1, Config(seed=0))
+    assert agent.autograd
+    agent.update(_batch())
+    assert np.isfinite(agent.last_losses["critic_loss"])

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
-from vcep_mj.nets import Adam, StackedMLP
+from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP
 
 
 def _autograd_grads(net: StackedMLP, x: torch.Tensor, grad_out: torch.Tensor):
@@ -37,16 +38,32 @@ def test_backward_matches_autograd():
         torch.testing.assert_close(grad_in, ref_in, rtol=1e-5, atol=1e-6)
 
 
-def test_adam_matches_torch_optim():
+@pytest.mark.parametrize("fused", [True, False])
+def test_adam_matches_torch_optim(fused):
+    if fused and not FAST_PATH_AVAILABLE:
+        pytest.skip("this torch lacks torch._fused_adam_")
     ours = torch.randn(2, 15, generator=torch.Generator().manual_seed(0))  # two agents, one row each
     ref = ours.clone().requires_grad_()
     opt, ref_opt = Adam(ours, lr=1e-2), torch.optim.Adam([ref], lr=1e-2)
     for _ in range(20):
         grad = torch.randn_like(ours)
-        opt.step(ours, grad)
+        opt.step(ours, grad, fused=fused)
         ref.grad = grad.clone()
         ref_opt.step()
     torch.testing.assert_close(ours, ref.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_reference_forward_is_differentiable_and_matches_fast_path():
+    for tanh in (False, True):
+        net = StackedMLP([5, 16, 8, 3], [torch.Generator().manual_seed(s) for s in range(2)], tanh_output=tanh)
+        x = torch.randn(2, 7, 5, generator=torch.Generator().manual_seed(4))
+        flat = net.flat.detach().requires_grad_()
+        out = net.apply(flat, x)
+        torch.testing.assert_close(out, net(x), rtol=1e-6, atol=1e-6)
+        grad_out = torch.randn(2, 7, 3, generator=torch.Generator().manual_seed(5))
+        (ref,) = torch.autograd.grad((out * grad_out).sum(), flat)
+        fast, _ = net.backward(net.forward(x)[1], grad_out)
+        torch.testing.assert_close(fast, ref, rtol=1e-5, atol=1e-6)
 
 
 def test_agent_in_a_stack_equals_agent_alone():
@@ -57,9 +74,10 @@ def test_agent_in_a_stack_equals_agent_alone():
         assert torch.equal(a[0], s[1])
     x = torch.randn(1, 64, 6, generator=torch.Generator().manual_seed(0))
     xs = torch.cat([torch.randn(1, 64, 6), x, torch.randn(1, 64, 6)])
-    # Same weights, same maths; MKL may block a batched matmul differently for K = 1 and K = 3, so
-    # outputs agree to float rounding, not always bit for bit.
-    torch.testing.assert_close(alone(x)[0], stack(xs)[1], rtol=1e-6, atol=1e-6)
+    # Same weights, same maths, and bit for bit the same result: one-output layers are computed as
+    # W x^T so that a matrix-vector product does not round differently for K = 1 and K = 3
+    # (tests/test_training.py checks the same for whole training runs).
+    assert torch.equal(alone(x)[0], stack(xs)[1])
 
 
 def test_numpy_forward_matches_torch_forward():

@@ -311,12 +311,17 @@ def test_background_video_writer_keeps_order_and_reports_errors(tmp_path):
     writer.close()
     written = [float(f.mean()) for f in imageio.get_reader(tmp_path / "ok.mp4")]
     assert len(written) == 6 and written == sorted(written)  # all frames, in order (brightness rises)
-    # A frame the encoder refuses (another size) fails in the thread and is raised in the caller.
-    bad = _BackgroundWriter(imageio.get_writer(tmp_path / "bad.mp4", fps=10, macro_block_size=16))
-    bad.append_data(frames[0])
-    bad.append_data(np.zeros((16, 16, 3), dtype=np.uint8))
-    with pytest.raises(Exception, match="size"):
-        for f in frames:  # raised by a later append_data or by close
-            bad.append_data(f)
-        bad.close()
-    bad.close()  # idempotent: finishes the thread and the ffmpeg process if append_data raised
+    # A frame the encoder refuses (another size) fails in the thread and is raised in the caller,
+    # exactly once, whether the thread reaches it before the caller's next frame or only at close.
+    for wait_for_thread in (False, True):
+        bad = _BackgroundWriter(imageio.get_writer(tmp_path / "bad.mp4", fps=10, macro_block_size=16))
+        bad.append_data(frames[0])
+        bad.append_data(np.zeros((16, 16, 3), dtype=np.uint8))
+        if wait_for_thread:  # the error is in before the next append_data: that call raises it
+            while bad._error is None:
+                time.sleep(0.01)
+        with pytest.raises(Exception, match="size"):
+            for f in frames:
+                bad.append_data(f)
+            bad.close()
+        bad.close()  # idempotent, and it does not raise the same error again

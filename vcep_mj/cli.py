@@ -9,6 +9,7 @@ import ast
 import dataclasses
 import inspect
 import sys
+import textwrap
 import typing
 
 from vcep_mj.config import Config
@@ -20,7 +21,7 @@ class UsageError(Exception):
 
 def field_docs(cls: type) -> dict[str, str]:
     """The string literal under each dataclass field (CleanRL/tyro style docstrings)."""
-    tree = ast.parse(inspect.getsource(cls))
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs = {}
     for node, nxt in zip(body, body[1:], strict=False):
@@ -57,22 +58,28 @@ def _flag_kind(hint: object) -> tuple[type, bool]:
     raise TypeError(f"no command-line flag for a field of type {hint!r}")
 
 
-def add_config_flags(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ("extra",)) -> None:
-    docs = field_docs(Config)
-    hints = typing.get_type_hints(Config)
-    defaults = Config()
-    for f in dataclasses.fields(Config):
+def add_config_flags(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ("extra",), cls: type = Config) -> None:
+    """One flag per field of the dataclass `cls` (default `Config`): `--field-name`, its docstring as
+    the help. Field types: int, float, str, bool (`--x/--no-x`), `X | None` (`none` gives None) and
+    `tuple[X, ...]` (one or more values); any other type is a TypeError naming the field."""
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    defaults = cls()
+    for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
         flag = "--" + f.name.replace("_", "-")
         default = getattr(defaults, f.name)
         help_text = f"{docs.get(f.name, '')} (default: {default})"
         hint = hints[f.name]
-        if typing.get_origin(hint) is tuple:  # tuple[X, ...]: one or more values
-            kind, _ = _flag_kind(typing.get_args(hint)[0])
-            parser.add_argument(flag, type=kind, nargs="+", default=None, help=help_text)
-            continue
-        kind, optional = _flag_kind(hint)
+        try:
+            if typing.get_origin(hint) is tuple:  # tuple[X, ...]: one or more values
+                kind, _ = _flag_kind(typing.get_args(hint)[0])
+                parser.add_argument(flag, type=kind, nargs="+", default=None, help=help_text)
+                continue
+            kind, optional = _flag_kind(hint)
+        except TypeError as err:
+            raise TypeError(f"field {f.name!r}: {err}") from None
         if kind is bool and not optional:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_text)
         elif optional:

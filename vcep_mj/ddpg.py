@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -32,24 +33,36 @@ CHECKPOINT_FORMAT, CHECKPOINT_VERSION = checkpoint.FORMAT, checkpoint.VERSION
 check_checkpoint = checkpoint.check
 
 
-def ddpg_update(
-    actor: StackedMLP,
-    critic: StackedMLP,
-    actor_target: StackedMLP,
-    critic_target: StackedMLP,
-    actor_opt: Adam,
-    critic_opt: Adam,
-    batch: Batch,
-    gamma: float,
-    tau: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns per-agent critic and
-    actor losses, shape (K,).
+@dataclass
+class Networks:
+    """The learned state of K stacked agents: networks, targets and optimisers, row k is agent k."""
+
+    actor: StackedMLP
+    critic: StackedMLP
+    actor_target: StackedMLP
+    critic_target: StackedMLP
+    actor_opt: Adam
+    critic_opt: Adam
+
+    def select(self, index: torch.Tensor) -> Networks:
+        """Copies of the rows `index` (to update some agents apart from the others)."""
+        return Networks(*(getattr(self, f.name).select(index) for f in fields(self)))
+
+    def assign_rows(self, index: torch.Tensor, part: Networks) -> None:
+        """Write the rows of `part` (a `select` of these) back into rows `index`."""
+        for f in fields(self):
+            getattr(self, f.name).assign_rows(index, getattr(part, f.name))
+
+
+def ddpg_update(nets: Networks, batch: Batch, gamma: float, tau: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns the TD errors
+    `(K, B, 1)` and Q(s, mu(s)) `(K, B, 1)` (`losses` turns them into per-agent losses).
 
     critic: minimise mean (Q(s, a) - y)^2,  y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))
     actor:  maximise mean Q(s, mu(s)) with the critic just updated
     targets: theta' <- tau * theta + (1 - tau) * theta'
     """
+    actor, critic, actor_target, critic_target = nets.actor, nets.critic, nets.actor_target, nets.critic_target
     n = batch.obs.shape[1]
     with torch.no_grad():
         next_q = critic_target(torch.cat([batch.next_obs, actor_target(batch.next_obs)], dim=2))
@@ -59,7 +72,7 @@ def ddpg_update(
         td = q - y
         critic_grad, _ = critic.backward(acts, (2.0 / n) * td)
         assert critic_grad is not None
-        critic_opt.step(critic.flat, critic_grad)
+        nets.critic_opt.step(critic.flat, critic_grad)
 
         action, actor_acts = actor.forward(batch.obs)
         q_pi, critic_acts = critic.forward(torch.cat([batch.obs, action], dim=2))
@@ -69,7 +82,7 @@ def ddpg_update(
         assert grad_in is not None
         actor_grad, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
         assert actor_grad is not None
-        actor_opt.step(actor.flat, actor_grad)
+        nets.actor_opt.step(actor.flat, actor_grad)
 
         critic_target.soft_update_from(critic, tau)
         actor_target.soft_update_from(actor, tau)
@@ -77,20 +90,12 @@ def ddpg_update(
 
 
 def ddpg_update_autograd(
-    actor: StackedMLP,
-    critic: StackedMLP,
-    actor_target: StackedMLP,
-    critic_target: StackedMLP,
-    actor_opt: Adam,
-    critic_opt: Adam,
-    batch: Batch,
-    gamma: float,
-    tau: float,
-    fused_adam: bool = FAST_PATH_AVAILABLE,
+    nets: Networks, batch: Batch, gamma: float, tau: float, fused_adam: bool = FAST_PATH_AVAILABLE
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """`ddpg_update` on the reference path: the same losses, differentiated by PyTorch's autograd
     through `StackedMLP.apply`. Agents are independent, so the gradient of the sum of their losses
     is each agent's own gradient in its row. Equals `ddpg_update` to float rounding (tested)."""
+    actor, critic, actor_target, critic_target = nets.actor, nets.critic, nets.actor_target, nets.critic_target
     with torch.no_grad():
         next_q = critic_target.apply(critic_target.flat, torch.cat([batch.next_obs, actor_target(batch.next_obs)], 2))
         y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
@@ -99,12 +104,12 @@ def ddpg_update_autograd(
     td = q - y
     (grad,) = torch.autograd.grad((td * td).mean(dim=(1, 2)).sum(), critic_flat)
     with torch.no_grad():
-        critic_opt.step(critic.flat, grad, fused=fused_adam)
+        nets.critic_opt.step(critic.flat, grad, fused=fused_adam)
     actor_flat = actor.flat.detach().requires_grad_()
     q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, actor.apply(actor_flat, batch.obs)], dim=2))
     (grad,) = torch.autograd.grad(-q_pi.mean(dim=(1, 2)).sum(), actor_flat)
     with torch.no_grad():
-        actor_opt.step(actor.flat, grad, fused=fused_adam)
+        nets.actor_opt.step(actor.flat, grad, fused=fused_adam)
         critic_target.soft_update_from(critic, tau)
         actor_target.soft_update_from(actor, tau)
     return td.detach(), q_pi.detach()
@@ -246,12 +251,16 @@ class DDPG:
         # Agent k's networks come from its own generator, in this order, as if it were alone.
         inits = [torch.Generator().manual_seed(c.seed) for c in cfgs]
         hidden = list(first.hidden_sizes)
-        self.actor = StackedMLP([obs_dim, *hidden, action_dim], inits, tanh_output=True)
-        self.critic = StackedMLP([obs_dim + action_dim, *hidden, 1], inits)
-        self.actor_target = self.actor.copy()
-        self.critic_target = self.critic.copy()
-        self.actor_opt = Adam(self.actor.flat, first.actor_lr)
-        self.critic_opt = Adam(self.critic.flat, first.critic_lr)
+        actor = StackedMLP([obs_dim, *hidden, action_dim], inits, tanh_output=True)
+        critic = StackedMLP([obs_dim + action_dim, *hidden, 1], inits)
+        self.nets = Networks(
+            actor,
+            critic,
+            actor.copy(),
+            critic.copy(),
+            Adam(actor.flat, first.actor_lr),
+            Adam(critic.flat, first.critic_lr),
+        )
         self.autograd = first.autograd or not FAST_PATH_AVAILABLE
         if not first.autograd and not FAST_PATH_AVAILABLE:
             warnings.warn(
@@ -275,18 +284,20 @@ class DDPG:
             raise ValueError(f"this DDPG holds {len(self.members)} agents; use .members[k] or pass k=")
         return self.members[0]
 
-    cfg = property(lambda self: self.only.cfg)
-    buffer = property(lambda self: self.only.buffer)
-    schedule = property(lambda self: self.only.schedule)
-    rng = property(lambda self: self.only.rng)
-    episode = property(lambda self: self.only.episode)
-    env_steps = property(lambda self: self.only.env_steps)
-    updates = property(lambda self: self.only.updates)
-    batch_size = property(lambda self: self.only.batch_size)
-    noise_scale = property(lambda self: self.only.noise_scale)
-    warming_up = property(lambda self: self.only.warming_up)
-    ready_to_learn = property(lambda self: self.only.ready_to_learn)
-    last_losses = property(lambda self: self.only.last_losses)
+    _NETS = frozenset(f.name for f in fields(Networks))
+    _ONE_AGENT = frozenset(
+        ("cfg", "buffer", "schedule", "rng", "episode", "env_steps", "updates", "batch_size", "noise_scale")
+        + ("warming_up", "ready_to_learn", "last_losses")
+    )
+
+    def __getattr__(self, name: str):
+        """`agent.actor` etc. are the stacked networks (`self.nets`); for K = 1, `agent.buffer`,
+        `agent.episode`, ... (`_ONE_AGENT`) are the one agent's (`self.only`)."""
+        if name in DDPG._NETS and "nets" in self.__dict__:
+            return getattr(self.__dict__["nets"], name)
+        if name in DDPG._ONE_AGENT:
+            return getattr(self.only, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     # ------------------------------------------------------------------------------ acting
     def begin_episode(self, episode: int, k: int = 0) -> None:
@@ -346,8 +357,7 @@ class DDPG:
 
     def update(self, batch: Batch) -> None:
         """One DDPG step of a K = 1 learner on a `(B, ...)` batch (see `ddpg_update`)."""
-        member = self.only
-        self._apply_update(self, Batch(*(t.unsqueeze(0) for t in batch)), [member])
+        self._apply_update(self.nets, Batch(*(t.unsqueeze(0) for t in batch)), [self.only])
 
     def _update(self, agents: list[int]) -> None:
         """One update for `agents`, each on a minibatch from its own buffer. Agents whose batch sizes
@@ -361,27 +371,17 @@ class DDPG:
             rows = np.stack([m.buffer.sample_rows(batch_size) for m in members])
             batch = members[0].buffer.split_rows(torch.from_numpy(rows))
             if len(group) == len(self.members):
-                self._apply_update(self, batch, members)
+                self._apply_update(self.nets, batch, members)
                 continue
             index = torch.tensor(group, dtype=torch.long)
-            part = _Rows(self, index)
+            part = self.nets.select(index)
             self._apply_update(part, batch, members)
-            part.write_back(self, index)
+            self.nets.assign_rows(index, part)
 
-    def _apply_update(self, nets, batch: Batch, members: list[Member]) -> None:
+    def _apply_update(self, nets: Networks, batch: Batch, members: list[Member]) -> None:
         cfg = members[0].cfg
         step = ddpg_update_autograd if self.autograd else ddpg_update
-        td, q_pi = step(
-            nets.actor,
-            nets.critic,
-            nets.actor_target,
-            nets.critic_target,
-            nets.actor_opt,
-            nets.critic_opt,
-            batch,
-            cfg.gamma,
-            cfg.tau,
-        )
+        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau)
         for i, m in enumerate(members):
             m.last_update = (td[i : i + 1], q_pi[i : i + 1])
             m.updates += 1
@@ -411,17 +411,3 @@ class DDPG:
             raise checkpoint.CheckpointError(f"checkpoint {str(path)!r} has an unusable config: {err}") from None
         agent.load_state_dict(state)
         return agent, state
-
-
-class _Rows:
-    """Copies of some rows of a learner's networks and optimisers, to update them apart."""
-
-    _PARTS = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt")
-
-    def __init__(self, learner: DDPG, index: torch.Tensor) -> None:
-        for name in self._PARTS:
-            setattr(self, name, getattr(learner, name).select(index))
-
-    def write_back(self, learner: DDPG, index: torch.Tensor) -> None:
-        for name in self._PARTS:
-            getattr(learner, name).assign_rows(index, getattr(self, name))

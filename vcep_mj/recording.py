@@ -45,77 +45,45 @@ _PRIMITIVES = {
     "items": {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}},
 }
 
+_STR, _NUM, _INT, _BOOL = ({"type": t} for t in ("string", "number", "integer", "boolean"))
+_NUMBERS = {"type": "array", "items": _NUM}
+
+
+def _obj(**properties: Any) -> dict[str, Any]:
+    return {"type": "object", "properties": properties}
+
+
+def _framed(**properties: Any) -> dict[str, Any]:
+    """A stamped message in a frame (most Foxglove schemas)."""
+    return _obj(timestamp=_TIME, frame_id=_STR, **properties)
+
+
 SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.FrameTransform": {
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": _VEC3,
-            "rotation": _QUAT,
+    "foxglove.FrameTransform": _obj(
+        timestamp=_TIME, parent_frame_id=_STR, child_frame_id=_STR, translation=_VEC3, rotation=_QUAT
+    ),
+    "foxglove.PoseInFrame": _framed(pose=_POSE),
+    "foxglove.LaserScan": _framed(pose=_POSE, start_angle=_NUM, end_angle=_NUM, ranges=_NUMBERS, intensities=_NUMBERS),
+    "foxglove.SceneUpdate": _obj(
+        deletions={"type": "array", "items": {"type": "object"}},
+        entities={
+            "type": "array",
+            "items": _framed(id=_STR, frame_locked=_BOOL, cubes=_PRIMITIVES, cylinders=_PRIMITIVES),
         },
-    },
-    "foxglove.PoseInFrame": {
-        "type": "object",
-        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
-    },
-    "foxglove.LaserScan": {
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "pose": _POSE,
-            "start_angle": {"type": "number"},
-            "end_angle": {"type": "number"},
-            "ranges": {"type": "array", "items": {"type": "number"}},
-            "intensities": {"type": "array", "items": {"type": "number"}},
-        },
-    },
-    "foxglove.SceneUpdate": {
-        "type": "object",
-        "properties": {
-            "deletions": {"type": "array", "items": {"type": "object"}},
-            "entities": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "frame_id": {"type": "string"},
-                        "id": {"type": "string"},
-                        "frame_locked": {"type": "boolean"},
-                        "cubes": _PRIMITIVES,
-                        "cylinders": _PRIMITIVES,
-                    },
-                },
-            },
-        },
-    },
-    "foxglove.CompressedImage": {
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-            "format": {"type": "string"},
-        },
-    },
-    "vcep_mj.AgentStep": {
-        "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "step": {"type": "integer"},
-            "action": {"type": "array", "items": {"type": "number"}},
-            "reward": {"type": "number"},
-            "reward_terms": {"type": "object"},
-            "capacity": {"type": "integer"},
-            "buffer_size": {"type": "integer"},
-            "collided": {"type": "boolean"},
-            "collisions": {"type": "integer"},
-            "goal_distance_m": {"type": "number"},
-        },
-    },
+    ),
+    "foxglove.CompressedImage": _framed(data={"type": "string", "contentEncoding": "base64"}, format=_STR),
+    "vcep_mj.AgentStep": _obj(
+        timestamp=_TIME,
+        step=_INT,
+        action=_NUMBERS,
+        reward=_NUM,
+        reward_terms={"type": "object"},
+        capacity=_INT,
+        buffer_size=_INT,
+        collided=_BOOL,
+        collisions=_INT,
+        goal_distance_m=_NUM,
+    ),
 }
 
 TOPICS = {
@@ -153,12 +121,13 @@ class _BackgroundWriter:
     """An imageio writer fed by a thread. The ffmpeg pipe takes a frame (0.9 MB at 640x480) only as
     fast as the encoder reads it; written from the training thread, each frame would wait for it.
     Frames are queued (at most `max_frames`, so memory stays bounded) and written in order; an
-    error in the thread is raised by the next `append_data` or by `close`."""
+    error in the thread is raised once: by the next `append_data`, or else by `close`."""
 
     def __init__(self, writer: Any, max_frames: int = 32) -> None:
         self._writer = writer
         self._queue: queue.Queue = queue.Queue(maxsize=max_frames)
         self._error: BaseException | None = None
+        self._raised = False
         self._thread = threading.Thread(target=self._run, name="mp4-writer", daemon=True)
         self._thread.start()
 
@@ -172,17 +141,25 @@ class _BackgroundWriter:
 
     def append_data(self, frame: np.ndarray) -> None:
         if self._error is not None:
+            self._raised = True
             raise self._error
         self._queue.put(frame)  # the renderer returns a new array per frame: no copy needed
 
     def close(self) -> None:
-        """Write what is queued, close the writer (idempotent); raise the thread's error if any."""
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
+        """Write what is queued and close the writer (idempotent); raise the thread's error if
+        `append_data` has not raised it yet."""
+        if not self._thread.is_alive():
+            return
+        self._queue.put(None)
+        self._thread.join()
+        try:
             self._writer.close()
-            if self._error is not None:
-                raise self._error
+        except Exception:
+            if self._error is None:
+                raise  # after a failed frame the encoder's own complaint adds nothing
+        if self._error is not None and not self._raised:
+            self._raised = True
+            raise self._error
 
 
 class EpisodeRecorder:

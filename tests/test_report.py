@@ -1,0 +1,88 @@
+"""The study report's tables and verdicts, on results whose answers are known."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+
+from vcep_mj.study.report import csv_text, tables, training_reward, training_table, verdict, wall_table
+
+METRICS = ("success_rate", "return", "collisions", "spl")
+
+
+def _evals(values: list[float], layout: str = "default") -> list[dict]:
+    return [
+        {"seed": s, layout: {"success_rate": v / 10, "return": v, "collisions": 1.0, "spl": 0.5}}
+        for s, v in enumerate(values)
+    ]
+
+
+def _data(vcep_shift: float, seeds: int = 8, budget: int = 10) -> dict:
+    rng = np.random.default_rng(0)
+    out = {}
+    for v, shift in (("nature", 0.0), ("other", 0.0), ("vcep", vcep_shift)):
+        returns = rng.normal(shift, 1.0, size=(seeds, budget))
+        out[f"{v}/{budget}"] = {
+            "returns": returns,
+            "capacity": np.full((seeds, budget), 2000),
+            "evals": _evals(list(returns.mean(axis=1))),
+        }
+    return out
+
+
+def test_training_reward_is_the_mean_over_the_budget():
+    data = _data(0.0)
+    np.testing.assert_allclose(training_reward(data, "vcep", 10)[:, 0], data["vcep/10"]["returns"].mean(axis=1))
+
+
+def test_verdict_names_a_clear_winner_and_a_tie():
+    def by_training(data):
+        return lambda v, b: training_reward(data, v, b)
+
+    clear = verdict(_data(5.0), [10], by_training(_data(5.0)), reps=300)
+    assert clear == [
+        f"- 10 episodes: vcep is better than {o} (P(vcep > {o}) = 1.00 [1.00, 1.00])." for o in ("nature", "other")
+    ]
+    worse = verdict(_data(-5.0), [10], by_training(_data(-5.0)), reps=300)
+    assert all("worse than" in line for line in worse)
+    tie = _data(0.0)
+    tie["vcep/10"] = tie["nature/10"]  # the same seeds: P = 0.5 exactly
+    assert all("not distinguishable" in line for line in verdict(tie, [10], by_training(tie), reps=300))
+
+
+def test_tables_give_the_iqm_of_known_scores_and_the_baseline_row():
+    data = _data(0.0)
+    constant = _evals([3.0] * 8)
+    data["nature/10"]["evals"] = constant
+    rows, lines = tables(data, ["nature", "other", "vcep"], [10], ("default",), reps=200, baseline=_evals([1.0] * 4))
+    by_variant = {r["variant"]: r for r in rows}
+    assert by_variant["scripted_baseline"]["return"] == 1.0 and by_variant["scripted_baseline"]["seeds"] == 4
+    assert by_variant["nature"]["return"] == 3.0 and by_variant["nature"]["return_lo"] == 3.0
+    assert "p_vcep_better" in by_variant["nature"] and "p_vcep_better" not in by_variant["vcep"]
+    assert lines[0].startswith("| variant | budget | seeds | success_rate | return")
+    assert len(lines) == 2 + 1 + 3  # header, rule, baseline, three variants
+    columns, md = training_table(data, ["nature", "vcep"], [10], reps=200)
+    assert set(columns) == {("nature", 10), ("vcep", 10)} and len(md) == 4
+
+
+def test_csv_puts_budget_and_variant_first_and_keeps_every_column():
+    rows = [{"variant": "vcep", "budget": 10, "return": 1.5}, {"variant": "nature", "budget": 10, "spl": 0.2}]
+    parsed = list(csv.DictReader(io.StringIO(csv_text(rows))))
+    assert list(parsed[0]) == ["budget", "variant", "return", "spl"]
+    assert parsed[1]["spl"] == "0.2" and parsed[0]["spl"] == ""
+
+
+def test_wall_table_has_one_row_per_group_longest_first():
+    job = {"first_episode": 1, "last_episode": 100}
+    groups = {
+        ("a_seed0", "a_seed1"): [
+            {"job": job, "wall_s": 50.0, "env_steps": 10},
+            {"job": job, "wall_s": 50.0, "env_steps": 20},
+        ],
+        ("b_seed0",): [{"job": job, "wall_s": 80.0, "env_steps": 5}],
+    }
+    lines = wall_table(groups)
+    assert lines[-2] == "| b_seed0 | 100 | 5 | 80 |"
+    assert lines[-1] == "| a_seed0 ... a_seed1 (2 seeds) | 100 | 30 | 50 |"
