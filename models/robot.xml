@@ -12,6 +12,8 @@
   so they are written only here.
 -->
 <mujoco model="diffdrive">
+  <!-- Angles in this file are in degrees (euler="..."), MuJoCo's default, written out. -->
+  <compiler angle="degree"/>
   <default>
     <default class="robot">
       <default class="chassis">

@@ -4,9 +4,11 @@
   the default layout from them, so this file is the one place that layout is written. Other layouts
   (vcep_mj/layouts.py) replace these boxes when the env rebuilds the model with MjSpec.
 
-  The goal is a site, not a geom, so the rangefinders cannot see it.
+  The goal is a site, not a geom, so the rangefinders cannot see it; its radius is the success radius.
 -->
 <mujoco model="vcep_mj_arena">
+  <!-- Angles in this file are in degrees (euler="..."), MuJoCo's default, written out. -->
+  <compiler angle="degree"/>
   <include file="robot.xml"/>
 
   <!-- implicitfast: velocity servos are unstable under Euler at this timestep. The env steps

@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 
 from vcep_mj.buffer import VARIANTS
+from vcep_mj.cli import ArgumentParser, fail
+from vcep_mj.errors import VcepError
 from vcep_mj.study import (
     EVAL_LAYOUTS,
     PAPER_BUDGETS,
@@ -46,8 +48,16 @@ QUICK = {
 }
 
 
+def _run(args, out: Path, jobs: list, backend) -> tuple[dict, dict]:
+    """The jobs' results and errors: run what is missing, or with --report-only, nothing."""
+    if not args.report_only:
+        return run_study(out, jobs, backend, group_size=args.group_size)
+    results = load_done(out, jobs, log=lambda *_: None)
+    return results, {j.job_id: "not run yet (--report-only)" for j in jobs if j.job_id not in results}
+
+
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, default=10, help="seeds per variant and budget (default: 10)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--budgets", type=int, nargs="+", default=list(PAPER_BUDGETS))
@@ -81,14 +91,10 @@ def main() -> int:
     backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)
     already = len(load_done(out, jobs, log=lambda *_: None))
     t0 = time.perf_counter()
-    if args.report_only:
-        results, errors = run_study(out, [], backend)
-        results.update(load_done(out, jobs, log=lambda *_: None))
-        missing = [j.job_id for j in jobs if j.job_id not in results]
-        if missing:
-            errors = {job_id: "not run yet (--report-only)" for job_id in missing}
-    else:
-        results, errors = run_study(out, jobs, backend, group_size=args.group_size)
+    try:
+        results, errors = _run(args, out, jobs, backend)
+    except VcepError as err:
+        fail(str(err))
     wall = time.perf_counter() - t0
     command = ("python scripts/compare.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])).strip()
     workers = getattr(backend, "workers", "Ray")

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from vcep_mj.baseline import ScriptedPolicy
-from vcep_mj.cli import fail
+from vcep_mj.cli import ArgumentParser, fail
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.fileio import atomic_write_json
@@ -53,7 +53,7 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool) -> dict
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("target", nargs="?", type=Path, help="a run folder or a checkpoint file")
     p.add_argument("--baseline", action="store_true", help="evaluate only the scripted baseline")
     p.add_argument("--no-baseline", action="store_true", help="do not run the scripted baseline beside it")
@@ -66,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         fail(f"--episodes must be >= 1, got {args.episodes}")
+    if not 0 <= args.seed < 2**63:
+        fail(f"--seed must be an integer in [0, 2**63), got {args.seed}")
     if args.target is None and not args.baseline:
         fail("give a run folder or checkpoint, or --baseline")
     try:

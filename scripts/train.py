@@ -15,13 +15,13 @@ import sys
 import time
 from pathlib import Path
 
-from vcep_mj.cli import UsageError, add_config_flags, config_from_args, fail, given_flags
+from vcep_mj.cli import ArgumentParser, UsageError, add_config_flags, config_from_args, fail, given_flags
 from vcep_mj.errors import VcepError
-from vcep_mj.run import Interrupted, Run
+from vcep_mj.run import Interrupted, Run, RunFolder
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of run folders (default: runs)")
     parser.add_argument("--name", type=str, default=None, help="run folder name (default: <variant>_seed<seed>_<time>)")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue this run")
@@ -34,12 +34,16 @@ def main(argv: list[str] | None = None) -> int:
             if given_flags(args):
                 raise UsageError(f"--resume continues with the run's saved config; drop {given_flags(args)}")
             run = Run.resume(args.resume)
+            if run.complete:
+                print(f"run {args.resume} is complete ({run.cfg.episodes} episodes, evaluated); nothing to do")
+                return 0
             print(f"resuming {args.resume} at episode {run.start_episode}")
         else:
             cfg = config_from_args(args)
             name = args.name or f"{cfg.variant}_seed{cfg.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
-            run = Run.create(args.out / name, cfg, overwrite=args.overwrite)
-            print(f"run folder: {args.out / name}")
+            folder = RunFolder.child(args.out, name)
+            run = Run.create(folder, cfg, overwrite=args.overwrite)
+            print(f"run folder: {folder.path}")
         summary = run.train(progress=not args.no_progress)
     except (UsageError, VcepError) as err:
         fail(str(err))

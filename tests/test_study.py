@@ -130,3 +130,66 @@ def test_results_of_other_code_are_not_reused(tmp_path):
     again, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=messages.append)
     assert any("result from other code" in m for m in messages)
     assert json.loads(path.read_text())["code"] == results["vcep_seed0"]["code"]
+
+
+def test_damaged_study_files_are_recomputed_not_fatal(tmp_path):
+    """A truncated job result, an empty one, a cut invocations line and a corrupt nature checkpoint
+    that an `other` branch still needs: each is reported and recomputed, and the results equal a
+    clean study's."""
+    from vcep_mj.study.report import invocation_lines, record_invocation
+
+    jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
+    clean, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None)
+    assert not errors
+    job_dir = tmp_path / "jobs"
+    text = (job_dir / "nature_seed0.json").read_text()
+    (job_dir / "nature_seed0.json").write_text(text[: len(text) // 2])  # truncated
+    (job_dir / "other_b6_seed0.json").write_text("")  # empty: the branch must run again...
+    checkpoint_path(tmp_path, "nature", 0, 3).write_bytes(b"garbage")  # ...from a checkpoint that is corrupt
+    record_invocation(job_dir / "invocations.jsonl", "python scripts/compare.py", 2, 60.0, 1, 1)
+    with open(job_dir / "invocations.jsonl", "a") as f:
+        f.write('{"date": "2026-12-13", "comm')  # killed mid-line
+    messages = []
+    again, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=messages.append)
+    assert not errors, errors
+    assert any("nature_seed0.json is unreadable" in m for m in messages)
+    assert any("other_b6_seed0.json is unreadable" in m for m in messages)
+    for job_id in ("nature_seed0", "other_b6_seed0"):
+        assert again[job_id]["curve"] == clean[job_id]["curve"] and again[job_id]["evals"] == clean[job_id]["evals"]
+    lines = invocation_lines(job_dir / "invocations.jsonl")
+    assert len(lines) == 2 and "1 unreadable line(s)" in lines[-1]
+
+
+def test_a_corrupt_chain_checkpoint_reruns_the_chain(tmp_path):
+    jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
+    clean, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None)
+    (tmp_path / "jobs" / "other_b6_seed0.json").unlink()
+    checkpoint_path(tmp_path, "nature", 0, 3).write_bytes(b"garbage")
+    messages = []
+    again, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=messages.append)
+    assert not errors and any("nature_seed0 runs again" in m for m in messages)
+    assert again["other_b6_seed0"]["curve"] == clean["other_b6_seed0"]["curve"]
+
+
+def test_the_study_folder_is_locked(tmp_path):
+    import socket
+
+    import pytest
+
+    from vcep_mj.study.backends import StudyLock, StudyLockedError
+
+    (tmp_path / "jobs").mkdir()
+    with (
+        StudyLock(tmp_path),
+        pytest.raises(StudyLockedError, match=f"in use by pid {os.getpid()}"),
+        StudyLock(tmp_path),
+    ):
+        pass  # the second lock of the same folder is refused while the first is held
+    assert not (tmp_path / "jobs" / ".lock").exists()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = {"pid": int(dead.stdout), "host": socket.gethostname(), "started": "earlier"}
+    (tmp_path / "jobs" / ".lock").write_text(json.dumps(stale))
+    notes = []
+    with StudyLock(tmp_path, notes.append):
+        assert json.loads((tmp_path / "jobs" / ".lock").read_text())["pid"] == os.getpid()
+    assert any("stale lock" in n for n in notes)

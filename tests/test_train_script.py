@@ -226,7 +226,8 @@ def test_existing_folder_is_not_overwritten_and_corrupt_checkpoint_is_reported(t
     r = _run(common)
     assert r.returncode == 2 and "exists" in r.stderr and "--overwrite" in r.stderr
     assert (tmp_path / "x" / "metrics.csv").read_text() == before
-    (tmp_path / "x" / "checkpoints" / "last.pt").write_bytes(b"garbage")
+    for ckpt in (tmp_path / "x" / "checkpoints").glob("*.pt"):  # last.pt and the kept episode_N.pt
+        ckpt.write_bytes(b"garbage")
     r = _run(["--resume", str(tmp_path / "x")])
     assert r.returncode == 2 and "corrupt" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1

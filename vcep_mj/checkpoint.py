@@ -107,6 +107,14 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
         raise CheckpointError(
             f"checkpoint networks do not fit this config ({agent.members[k].cfg.hidden_sizes}): {err}"
         ) from None
+    # The agent's own state first: if it is malformed, nothing of the agent has changed yet.
+    member = agent.members[k]
+    backup = member.state_dict()
+    try:
+        member.load_state_dict(state)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        member.load_state_dict(backup)
+        raise CheckpointError(f"checkpoint state is incomplete or malformed: {type(err).__name__}: {err}") from None
     for name, row in rows.items():
         getattr(agent, name).flat[k].copy_(row)
     for name, (m, v, t) in opts.items():
@@ -114,7 +122,6 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
         opt.m[k].copy_(m)
         opt.v[k].copy_(v)
         opt.steps[k] = float(t)
-    agent.members[k].load_state_dict(state)
 
 
 def save(agent: DDPG, path: str | Path, k: int = 0, extra: dict | None = None) -> None:

@@ -19,6 +19,13 @@ class UsageError(Exception):
     """A bad flag value: printed as one line, exit code 2."""
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error (the message and "see --help") instead of the whole usage."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        fail(f"{message} (see {self.prog} --help)")
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """The string literal under each dataclass field (CleanRL/tyro style docstrings)."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))

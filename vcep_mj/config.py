@@ -17,6 +17,32 @@ from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import resolve_layout_name
 
 NOISE_KINDS = ("gaussian", "ou")
+MAX_COUNT = 10**9
+"""Largest episode, step and batch count a config takes."""
+MAX_CAPACITY = 10**8
+"""Largest replay capacity (transitions): about 6 GB of rows at the default observation size."""
+MAX_WIDTH = 16384
+"""Widest hidden layer (units)."""
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _integer(cfg: object, name: str, low: int, high: int, prefix: str = "") -> None:
+    value = getattr(cfg, name)
+    if not _is_int(value) or not low <= value <= high:
+        raise ValueError(f"{name} must be {prefix}an integer in [{low}, {high}], got {value!r}")
+
+
+def _real(cfg: object, name: str, low: float, high: float, open_low: bool = True, open_high: bool = False) -> None:
+    value = getattr(cfg, name)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok:
+        ok = (value > low if open_low else value >= low) and (value < high if open_high else value <= high)
+    if not ok:
+        interval = f"{'(' if open_low else '['}{low}, {high}{')' if open_high or high == math.inf else ']'}"
+        raise ValueError(f"{name} must be a finite number in {interval}, got {value!r}")
 
 
 @dataclass
@@ -124,6 +150,10 @@ class Config:
 
     def _validate(self) -> None:
         check_variant(self.variant)
+        if not isinstance(self.layout, str) or not isinstance(self.eval_layouts, tuple):
+            raise ValueError(
+                f"layout must be a name and eval_layouts a list of names, got {self.layout!r}, {self.eval_layouts!r}"
+            )
         for layout in (self.layout, *self.eval_layouts):
             resolve_layout_name(layout)
         if not self.eval_layouts:
@@ -131,35 +161,60 @@ class Config:
         if self.noise not in NOISE_KINDS:
             raise ValueError(f"noise must be one of {list(NOISE_KINDS)}, got {self.noise!r}")
         check_collision_mode(self.collision)
-        for name in ("episodes", "max_episode_steps", "batch_size", "gradient_steps", "buffer_c0", "eval_episodes"):
-            value = getattr(self, name)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("learning_starts", "eval_every", "checkpoint_every", "torch_threads", "video_every"):
-            value = getattr(self, name)
-            if int(value) != value or value < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
-        if not (0.0 < self.gamma < 1.0):
-            raise ValueError(f"gamma must be in the open interval (0, 1), got {self.gamma!r}")
-        if not (0.0 < self.capacity_gamma < 1.0):
-            raise ValueError(f"capacity_gamma must be in the open interval (0, 1), got {self.capacity_gamma!r}")
-        if not (0.0 < self.tau <= 1.0):
-            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
+        for name in ("episodes", "max_episode_steps", "batch_size", "gradient_steps", "eval_episodes"):
+            _integer(self, name, 1, MAX_COUNT)
+        _integer(self, "buffer_c0", 1, MAX_CAPACITY)
+        for name in ("learning_starts", "eval_every", "checkpoint_every", "video_every"):
+            _integer(self, name, 0, MAX_COUNT)
+        _integer(self, "torch_threads", 0, 1024)
+        _integer(self, "seed", 0, 2**63 - 1)
+        for name in ("capacity_ceiling", "other_switch_episode"):
+            if getattr(self, name) is not None:
+                _integer(self, name, 1, MAX_COUNT, "None or ")
+        _real(self, "gamma", 0.0, 1.0, open_high=True)
+        _real(self, "capacity_gamma", 0.0, 1.0, open_high=True)
+        _real(self, "tau", 0.0, 1.0)
+        _real(self, "noise_decay", 0.0, 1.0)
         for name in ("actor_lr", "critic_lr", "capacity_k"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+            _real(self, name, 0.0, math.inf)
+        for name in ("other_capacity_factor", "other_batch_factor"):
+            _real(self, name, 1.0, math.inf, open_low=False)
         for name in ("noise_std", "noise_min_std", "ou_theta", "start_noise_m", "start_noise_yaw_deg"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not (0.0 < self.noise_decay <= 1.0):
-            raise ValueError(f"noise_decay must be in (0, 1], got {self.noise_decay!r}")
-        if not self.hidden_sizes or any(int(h) != h or h < 1 for h in self.hidden_sizes):
-            raise ValueError(f"hidden_sizes must be one or more integers >= 1, got {self.hidden_sizes!r}")
-        if self.video_width % 16 or self.video_height % 16 or self.video_width < 16 or self.video_height < 16:
+            _real(self, name, 0.0, math.inf, open_low=False)
+        if not self.hidden_sizes or any(not _is_int(h) or not 1 <= h <= MAX_WIDTH for h in self.hidden_sizes):
             raise ValueError(
-                f"video size must be positive multiples of 16 pixels, got {self.video_width} x {self.video_height}"
+                f"hidden_sizes must be one or more integers in [1, {MAX_WIDTH}], got {self.hidden_sizes!r}"
+            )
+        for name in ("video_width", "video_height"):
+            _integer(self, name, 16, 4096)
+        if self.video_width % 16 or self.video_height % 16:
+            raise ValueError(f"video size must be multiples of 16 pixels, got {self.video_width} x {self.video_height}")
+        self._check_batch_fits_capacity()
+
+    def _check_batch_fits_capacity(self) -> None:
+        """A batch larger than every capacity the schedule reaches would never be sampled: no learning."""
+        from vcep_mj.buffer import make_schedule
+
+        schedule = make_schedule(
+            self.variant,
+            episodes=self.episodes,
+            c0=self.buffer_c0,
+            gamma=self.capacity_gamma,
+            k=self.capacity_k,
+            ceiling=self.capacity_ceiling,
+            switch_episode=self.other_switch_episode,
+            capacity_factor=self.other_capacity_factor,
+            batch_factor=self.other_batch_factor,
+        )
+        # Every schedule's capacity (and batch) is largest at the last episode: check there.
+        last = self.episodes
+        batch, capacity = schedule.batch_size_at(last, self.batch_size), schedule.capacity_at(last)
+        if capacity > MAX_CAPACITY:
+            raise ValueError(f"the replay capacity reaches {capacity} at episode {last}; at most {MAX_CAPACITY}")
+        if batch > capacity:
+            raise ValueError(
+                f"batch_size {batch} is larger than the replay capacity {capacity} at episode {last} "
+                f"(variant {self.variant}, buffer_c0 {self.buffer_c0}): the buffer never holds a batch"
             )
 
     def to_dict(self) -> dict:

@@ -147,7 +147,8 @@ class Member:
         self.episode = 0  # training episodes begun
         self.env_steps = 0
         self.updates = 0
-        self.last_update: tuple[torch.Tensor, torch.Tensor] | None = None  # (td, q_pi) of its last update
+        # (td, q_pi, row) of its last update: the stacked outputs and its row in them (sliced when read).
+        self.last_update: tuple[torch.Tensor, torch.Tensor, int] | None = None
 
     def begin_episode(self, episode: int) -> None:
         """Apply the schedule for training episode `episode` (1-based) and decay the noise."""
@@ -195,7 +196,8 @@ class Member:
         """Critic and actor loss of the last update (NaN before the first), computed when asked."""
         if self.last_update is None:
             return {"critic_loss": math.nan, "actor_loss": math.nan}
-        critic_loss, actor_loss = losses(*self.last_update)
+        td, q_pi, i = self.last_update
+        critic_loss, actor_loss = losses(td[i : i + 1], q_pi[i : i + 1])
         return {"critic_loss": float(critic_loss[0]), "actor_loss": float(actor_loss[0])}
 
     def state_dict(self) -> dict:
@@ -314,17 +316,19 @@ class DDPG:
         single = obs.ndim == 1
         if single and len(agents) != 1:
             raise ValueError(f"one observation of shape {obs.shape} for {len(agents)} agents")
-        x = obs.reshape(len(agents), 1, self.obs_dim)
         members = [self.members[k] for k in agents]
+        out = np.empty((len(agents), self.action_dim), dtype=np.float32)
         if explore and all(m.warming_up for m in members):
-            out = np.stack([m.random_action() for m in members])
+            for j, m in enumerate(members):
+                out[j] = m.random_action()
         else:
             rows = None if len(agents) == len(self.members) else (agents[0] if len(agents) == 1 else agents)
-            policy = self.actor.forward_numpy(x, rows)[:, 0, :]
+            policy = self.nets.actor.forward_numpy(obs.reshape(len(agents), 1, self.obs_dim), rows)[:, 0, :]
             if explore:
-                out = np.stack([m.explore(policy[j]) for j, m in enumerate(members)])
+                for j, m in enumerate(members):
+                    out[j] = m.explore(policy[j])
             else:
-                out = policy.astype(np.float32)
+                out[:] = policy
         return out[0] if single else out
 
     def policy(self, k: int = 0) -> Callable[[np.ndarray], np.ndarray]:
@@ -368,7 +372,8 @@ class DDPG:
             groups.setdefault(self.members[k].batch_size, []).append(k)
         for batch_size, group in groups.items():
             members = [self.members[k] for k in group]
-            rows = np.stack([m.buffer.sample_rows(batch_size) for m in members])
+            samples = [m.buffer.sample_rows(batch_size) for m in members]
+            rows = samples[0][None] if len(samples) == 1 else np.stack(samples)
             batch = members[0].buffer.split_rows(torch.from_numpy(rows))
             if len(group) == len(self.members):
                 self._apply_update(self.nets, batch, members)
@@ -383,7 +388,7 @@ class DDPG:
         step = ddpg_update_autograd if self.autograd else ddpg_update
         td, q_pi = step(nets, batch, cfg.gamma, cfg.tau)
         for i, m in enumerate(members):
-            m.last_update = (td[i : i + 1], q_pi[i : i + 1])
+            m.last_update = (td, q_pi, i)
             m.updates += 1
 
     # ---------------------------------------------------------------------------- checkpoints

@@ -26,6 +26,14 @@ __all__ = [
 ]
 
 COLLISION_MODES = ("respawn", "terminate")
+MAX_FORWARD_SPEED = 2.0
+"""m/s: the largest forward speed the env accepts (the wheel servos track it; tests measure 0.5 m/s)."""
+MAX_YAW_RATE = 6.0
+"""rad/s: the largest turn rate at action 1 the env accepts."""
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 def check_collision_mode(mode: str) -> None:
@@ -36,7 +44,7 @@ def check_collision_mode(mode: str) -> None:
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the reward terms (see `PathPlanningEnv`)."""
+    """Weights of the reward terms (see `PathPlanningEnv`); finite real numbers only."""
 
     progress: float = 5.0
     """Reward per metre of goal distance gained in a step."""
@@ -46,6 +54,12 @@ class RewardWeights:
     """Penalty (subtracted) on a collision."""
     step_cost: float = 0.01
     """Penalty (subtracted) every step."""
+
+    def __post_init__(self) -> None:
+        for name in ("progress", "goal_bonus", "collision_penalty", "step_cost"):
+            value = getattr(self, name)
+            if not (_is_real(value) and math.isfinite(value)):
+                raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
 
 
 class PathPlanningEnv(gym.Env):
@@ -62,8 +76,8 @@ class PathPlanningEnv(gym.Env):
     `Box(-1, 1, (1,), float32)`: the turn-rate command, as a fraction of `max_yaw_rate`. Positive
     turns left (counter-clockwise seen from above). Each wheel's velocity servo gets the rate of
     differential-drive kinematics, `v -/+ omega * track / 2` over the wheel radius, and the physics
-    runs `frame_skip` steps. Values outside [-1, 1] are clipped; NaN, inf or a shape other than
-    `(1,)` or `()` raise `ValueError`.
+    runs `frame_skip` steps. Values outside [-1, 1] are clipped; NaN, inf, a shape other than
+    `(1,)` or `()`, or anything but real numbers (a string, bool, complex, None) raise `ValueError`.
 
     ## Observation Space
     `Box(float32, (6,))`:
@@ -110,8 +124,8 @@ class PathPlanningEnv(gym.Env):
     | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
     |                 |             | `"random"` (drawn at each reset) or a `Layout`/dict            |
     | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
-    | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
-    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0                             |
+    | `forward_speed` | 0.5         | commanded forward speed (m/s), in (0, 2]                       |
+    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, in (0, 6]                       |
     | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
     | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
     | `ray_angle_deg` | 45          | angle of the side rays from the heading, in (0, 90]            |
@@ -160,8 +174,14 @@ class PathPlanningEnv(gym.Env):
             ("d_max", d_max),
             ("goal_radius", 1.0 if goal_radius is None else goal_radius),
         ):
-            if not (math.isfinite(value) and value > 0):
+            if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name, value, limit in (
+            ("forward_speed", forward_speed, MAX_FORWARD_SPEED),
+            ("max_yaw_rate", max_yaw_rate, MAX_YAW_RATE),
+        ):
+            if value > limit:
+                raise ValueError(f"{name} must be <= {limit} (what the wheel servos track), got {value!r}")
         if not (math.isfinite(d_min) and d_min >= 0):
             raise ValueError(f"d_min must be a finite number >= 0, got {d_min!r}")
         if d_min >= d_max:
@@ -238,7 +258,7 @@ class PathPlanningEnv(gym.Env):
             resolved = self.default_layout if layout == "default" else NAMED_LAYOUTS[layout]
         else:
             resolved = Layout.from_dict(layout)
-        check_layout(resolved, self.arena_half_m)
+        check_layout(resolved, self.arena_half_m, require_path=True)
         return resolved
 
     def _set_layout(self, layout: Layout) -> None:
@@ -274,7 +294,7 @@ class PathPlanningEnv(gym.Env):
             layout = Layout(
                 layout.boxes, self._start_override or layout.start, self._goal_override or layout.goal, layout.name
             )
-            check_layout(layout, self.arena_half_m)
+            check_layout(layout, self.arena_half_m, require_path=True)
         if self.start_noise_m or self.start_noise_yaw:
             layout = self._jitter_start(layout)
         self._set_layout(layout)
@@ -353,7 +373,14 @@ class PathPlanningEnv(gym.Env):
 
     # ------------------------------------------------------------------------------- internals
     def _validate_action(self, action: Any) -> float:
-        a = np.asarray(action, dtype=np.float64)
+        """The command as a float in [-1, 1]: real numbers only (ints and floats, NumPy's too, or an
+        array of one); strings, booleans, complex numbers, None and other shapes are a ValueError."""
+        a = np.asarray(action)
+        if a.dtype.kind not in "iuf" or isinstance(action, bool):
+            raise ValueError(
+                f"action must be a real number or an array of one (a turn-rate command in [-1, 1]), "
+                f"got {action!r} of type {type(action).__name__}"
+            )
         if a.shape not in ((1,), ()):
             raise ValueError(f"action must have shape (1,) (a turn-rate command in [-1, 1]), got shape {a.shape}")
         value = float(a.reshape(-1)[0])

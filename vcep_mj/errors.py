@@ -20,3 +20,11 @@ class CheckpointError(VcepError, ValueError):
 
 class RunFolderError(VcepError):
     """A run folder that cannot be created, written, resumed or overwritten as asked."""
+
+
+class DivergedError(VcepError):
+    """Training produced non-finite actions or parameters (a learning rate too high, say)."""
+
+
+class RecordingError(VcepError):
+    """A recording could not be finished (a full disk, a file-size limit); its file was deleted."""

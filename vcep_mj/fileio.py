@@ -72,19 +72,21 @@ def append_csv_row(path: str | Path, fields: list[str], row: dict[str, Any]) -> 
     if not path.exists():
         atomic_write_text(path, ",".join(fields) + "\n")
     buf = io.StringIO()
-    csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore").writerow(row)
+    csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n").writerow(row)
     append_line(path, buf.getvalue())
 
 
-def truncate_csv(path: str | Path, last_episode: int) -> None:
-    """Keep the header and the complete rows whose first column (the episode) is <= `last_episode`:
-    drops what a killed run wrote after its last checkpoint, and a half-written last line."""
+def csv_lines_upto(path: str | Path, last_episode: int) -> list[str]:
+    """The header and the complete rows whose first column (the episode) is <= `last_episode`, as
+    the file's own lines (nothing is written): what a killed run wrote after its last checkpoint,
+    and a half-written last line, are left out. [] for a missing or empty file."""
     path = Path(path)
     if not path.exists():
-        return
-    lines = path.read_text().splitlines(keepends=True)
+        return []
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
     if not lines:
-        return
+        return []
     keep = [lines[0]]
     n_fields = lines[0].count(",") + 1
     for line in lines[1:]:
@@ -99,7 +101,15 @@ def truncate_csv(path: str | Path, last_episode: int) -> None:
             break
         if episode <= last_episode:
             keep.append(line)
-    atomic_write_text(path, "".join(keep))
+    return keep
+
+
+def truncate_csv(path: str | Path, last_episode: int) -> None:
+    """Rewrite `path` (atomically, only if that changes it) as `csv_lines_upto` keeps it."""
+    path = Path(path)
+    keep = csv_lines_upto(path, last_episode)
+    if path.exists() and keep and "".join(keep).encode() != path.read_bytes():
+        atomic_write_text(path, "".join(keep))
 
 
 def remove_temp_files(folders: Iterable[str | Path]) -> list[Path]:

@@ -168,8 +168,11 @@ def _cell(v: float, arena_half_m: float, res_m: float, n: int) -> int:
     return int(np.clip((v + arena_half_m) // res_m, 0, n - 1))
 
 
-def check_layout(layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M) -> None:
-    """Raise ValueError if the start or goal lies inside a box or outside the arena (with clearance)."""
+def check_layout(
+    layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M, require_path: bool = False
+) -> None:
+    """Raise ValueError if the start or goal lies inside a box or outside the arena (with clearance),
+    and with `require_path` also if no collision-free path joins them (`has_free_path`)."""
     for label, (x, y) in (("start", layout.start[:2]), ("goal", layout.goal)):
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"layout {label} must be finite, got ({x}, {y})")
@@ -186,6 +189,11 @@ def check_layout(layout: Layout, arena_half_m: float, clearance_m: float = ROBOT
                 )
     if not math.isfinite(layout.start[2]):
         raise ValueError(f"layout start yaw must be finite, got {layout.start[2]}")
+    if require_path and not has_free_path(layout, arena_half_m, clearance_m):
+        raise ValueError(
+            f"infeasible layout {layout.name!r}: no collision-free path from start {layout.start[:2]} to goal "
+            f"{layout.goal} (boxes grown by the robot clearance {clearance_m} m)"
+        )
 
 
 def shortest_path_length(

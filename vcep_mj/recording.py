@@ -24,6 +24,7 @@ import json
 import math
 import os
 import queue
+import struct
 import threading
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,8 @@ import imageio.v2 as imageio
 import imageio.v3 as iio
 import numpy as np
 from mcap.writer import Writer
+
+from vcep_mj.errors import RecordingError
 
 PARTIAL = ".partial"
 
@@ -197,8 +200,8 @@ class EpisodeRecorder:
     def __enter__(self) -> EpisodeRecorder:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(keep=exc_type is None)
 
     def __call__(self, env: Any, action: np.ndarray | None, reward: float, info: dict) -> None:
         base = env.unwrapped
@@ -311,20 +314,77 @@ class EpisodeRecorder:
                 {"timestamp": stamp, "frame_id": "camera", "format": "jpeg", "data": base64.b64encode(jpeg).decode()},
             )
 
-    def close(self) -> None:
-        """Finish the files and move them to their final names (idempotent)."""
+    def close(self, keep: bool = True) -> None:
+        """Finish the files and move them to their final names (idempotent). With `keep=False` (the
+        episode did not finish: leaving the `with` block by an exception), or where finishing a file
+        fails (a full disk), its half-written file is deleted instead and the error raised: a file
+        under a final name is always complete and playable."""
+        error: BaseException | None = None
         if self._video is not None:
-            self._video.close()
-            self._video = None
-            os.replace(_partial(self.video_path), self.video_path)  # type: ignore[arg-type]
+            video, self._video = self._video, None
+            error = _finish(video.close, _partial(self.video_path), self.video_path, keep)  # type: ignore[arg-type]
         if self._mcap is not None:
-            self._mcap.finish()
-            self._mcap = None
-            assert self._mcap_file is not None
-            self._mcap_file.flush()
-            os.fsync(self._mcap_file.fileno())
-            self._mcap_file.close()
-            os.replace(_partial(self.mcap_path), self.mcap_path)  # type: ignore[arg-type]
+            writer, file, self._mcap, self._mcap_file = self._mcap, self._mcap_file, None, None
+            assert file is not None
+
+            def finish_mcap() -> None:
+                try:
+                    writer.finish()
+                    file.flush()
+                    os.fsync(file.fileno())
+                finally:
+                    file.close()
+
+            error = _finish(finish_mcap, _partial(self.mcap_path), self.mcap_path, keep) or error  # type: ignore[arg-type]
+        if error is not None:
+            raise error
+
+
+def _finish(close: Any, partial: Path, final: Path, keep: bool) -> BaseException | None:
+    """Close one recording; rename it into place if `keep` and closing worked (and an mp4 is whole),
+    else delete it."""
+    try:
+        close()
+        if keep and final.suffix == ".mp4" and not mp4_complete(partial):
+            raise RecordingError(
+                f"the video encoder could not finish {final.name} (a full disk or a file-size limit?); "
+                "its partial file was deleted"
+            )
+    except Exception as err:
+        partial.unlink(missing_ok=True)
+        return None if not keep else err
+    if keep:
+        os.replace(partial, final)
+    else:
+        partial.unlink(missing_ok=True)
+    return None
+
+
+def mp4_complete(path: str | Path) -> bool:
+    """Whether an MP4 file is whole: its top-level boxes tile the file and include `moov` (the index
+    ffmpeg writes last; without it no player opens the file) and `mdat`."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        types, pos = set(), 0
+        with open(path, "rb") as f:
+            while pos < size:
+                f.seek(pos)
+                header = f.read(8)
+                if len(header) < 8:
+                    return False
+                n, kind = struct.unpack(">I4s", header)
+                if n == 1:
+                    n = struct.unpack(">Q", f.read(8))[0]
+                elif n == 0:
+                    n = size - pos
+                if n < 8:
+                    return False
+                types.add(kind)
+                pos += n
+        return pos == size and {b"moov", b"mdat"} <= types
+    except (OSError, struct.error):
+        return False
 
 
 def scene_update(base: Any) -> dict:

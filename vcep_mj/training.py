@@ -19,6 +19,7 @@ import numpy as np
 from vcep_mj import ENV_ID
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG, Member
+from vcep_mj.errors import DivergedError
 from vcep_mj.layouts import shortest_path_length
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -169,7 +170,7 @@ def train_episodes(
     if last_episode < first_episode:
         return
     episode = [first_episode] * agent.k
-    obs: list[np.ndarray] = [np.empty(0)] * agent.k
+    obs = np.zeros((agent.k, agent.obs_dim), dtype=np.float32)  # row k: agent k's observation
     tallies: list[_Tally] = [None] * agent.k  # type: ignore[list-item]
 
     def start(k: int) -> None:
@@ -181,7 +182,14 @@ def train_episodes(
         start(k)
     active = list(range(agent.k))  # the agents still training
     while active:
-        actions = agent.act(np.stack([obs[k] for k in active]), explore=True, agents=active)
+        actions = agent.act(obs if len(active) == agent.k else obs[active], explore=True, agents=active)
+        if not math.isfinite(float(actions.sum())):
+            k = active[int(np.flatnonzero(~np.isfinite(actions).all(axis=1))[0])]
+            cfg = agent.members[k].cfg
+            raise DivergedError(
+                f"training diverged in episode {episode[k]} (seed {cfg.seed}): the policy's action is not finite; "
+                f"likely cause: learning rates too high (actor_lr {cfg.actor_lr}, critic_lr {cfg.critic_lr})"
+            )
         ended = []
         for j, k in enumerate(active):
             next_obs, reward, terminated, truncated, info = envs[k].step(actions[j])

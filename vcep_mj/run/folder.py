@@ -16,14 +16,22 @@
 
 from __future__ import annotations
 
+import csv
 import json
-import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from vcep_mj.config import Config
-from vcep_mj.errors import RunFolderError
-from vcep_mj.fileio import append_csv_row, atomic_write_json, remove_temp_files, truncate_csv
+from vcep_mj.errors import CheckpointError, RunFolderError
+from vcep_mj.fileio import (
+    append_csv_row,
+    atomic_write_json,
+    atomic_write_text,
+    csv_lines_upto,
+    remove_temp_files,
+    temp_path,
+)
 from vcep_mj.recording import clean_partials
 from vcep_mj.training import EpisodeStats
 
@@ -42,14 +50,28 @@ class RunFolder:
         self.config_file = self.path / "config.json"
         self.last_checkpoint = self.checkpoints / "last.pt"
 
+    @classmethod
+    def child(cls, parent: str | Path, name: str) -> RunFolder:
+        """The run folder `parent/name`; `name` must be one path component (no `/`, not `.` or `..`)."""
+        if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+            raise RunFolderError(f"run name must be a single folder name (no '/', not '.' or '..'), got {name!r}")
+        return cls(Path(parent) / name)
+
     # ------------------------------------------------------------------------------ lifecycle
+    def check_can_create(self, overwrite: bool = False) -> None:
+        """RunFolderError if `create` would refuse; writes nothing."""
+        for p in (self.path, *self.path.parents):
+            if p.exists():
+                if not p.is_dir():
+                    raise RunFolderError(f"cannot write to run folder {str(self.path)!r}: {str(p)!r} is a file")
+                break
+        if self.path.is_dir() and any(self.path.iterdir()) and not overwrite:
+            raise RunFolderError(f"run folder {str(self.path)!r} exists; resume it or pass --overwrite")
+
     def create(self, cfg: Config, overwrite: bool = False) -> None:
         """Make the folder (emptying a run's files there with `overwrite`) and write config.json."""
-        if self.path.exists() and not self.path.is_dir():
-            raise RunFolderError(f"run folder {str(self.path)!r} is a file")
+        self.check_can_create(overwrite)
         if self.path.exists() and any(self.path.iterdir()):
-            if not overwrite:
-                raise RunFolderError(f"run folder {str(self.path)!r} exists; resume it or pass --overwrite")
             for name in ("metrics.csv", "eval.csv", "summary.json", "baseline.json"):
                 (self.path / name).unlink(missing_ok=True)
             for folder in (self.checkpoints, self.videos, self.tb):
@@ -64,22 +86,94 @@ class RunFolder:
         if not self.last_checkpoint.is_file():
             raise RunFolderError(f"run {str(self.path)!r} has no checkpoint yet (checkpoints/last.pt); start it again")
         try:
-            return Config.from_dict(json.loads(self.config_file.read_text()))
-        except (ValueError, TypeError) as err:
+            d = json.loads(self.config_file.read_text())
+            if not isinstance(d, dict):
+                raise ValueError(f"it holds a {type(d).__name__}, not an object")
+            return Config.from_dict(d)
+        except (ValueError, TypeError, OverflowError) as err:
             raise RunFolderError(f"config.json of {str(self.path)!r} is unreadable: {err}") from None
 
-    def prepare_resume(self, episode: int) -> list[Path]:
+    def load_checkpoint(self, obs_dim: int, action_dim: int, log: Callable[[str], None] = print):
+        """The agent of the newest readable checkpoint: `last.pt`, or where it is unreadable (killed
+        while it was written, say), the newest `episode_N.pt`, with a note. Returns (agent, path)."""
+        from vcep_mj.checkpoint import read_file
+        from vcep_mj.ddpg import DDPG
+
+        kept = sorted(self.checkpoints.glob("episode_*.pt"), reverse=True) if self.checkpoints.is_dir() else []
+        problems = []
+        for path in [self.last_checkpoint, *kept]:
+            try:
+                read_file(path)  # unreadable (cut by a kill, corrupt): try the next one
+            except CheckpointError as err:
+                problems.append(str(err))
+                continue
+            agent, _ = DDPG.load(path, obs_dim, action_dim)  # readable but foreign: an error, no fallback
+            if problems:
+                log(f"note: {problems[0]}; resuming from {path.name} (episode {agent.episode}) instead")
+            return agent, path
+        why = "; ".join(problems[:2])
+        raise RunFolderError(
+            f"run {str(self.path)!r} has no readable checkpoint ({why}); start it again with --overwrite"
+        )
+
+    def prepare_resume(self, cfg: Config, episode: int) -> tuple[list[Path], int | None]:
         """Make the folder consistent with a checkpoint after `episode`: CSV rows up to it, no
-        half-written recordings or temp files. Returns what was removed."""
+        half-written recordings or temp files. Returns (what was removed, the episode whose
+        evaluation must be redone, if any). RunFolderError, with nothing changed, if a CSV lacks
+        rows it must have."""
         self.check_writable()
-        truncate_csv(self.path / "metrics.csv", episode)
-        truncate_csv(self.path / "eval.csv", episode)
-        return clean_partials(self.path) + remove_temp_files([self.path, self.checkpoints])
+        metrics, evals = self.path / "metrics.csv", self.path / "eval.csv"
+        metric_lines = csv_lines_upto(metrics, episode)
+        eval_lines = csv_lines_upto(evals, episode)
+        rows = self._parse(metrics, metric_lines, METRIC_FIELDS, required=episode > 0)
+        episodes = [int(r["episode"]) for r in rows]
+        if episodes != list(range(1, episode + 1)):
+            self._damaged(metrics, episode, f"it has rows for {_spans(episodes)}, not 1-{episode}")
+        due = [e for e in range(1, episode + 1) if e == cfg.episodes or (cfg.eval_every and e % cfg.eval_every == 0)]
+        rows = self._parse(evals, eval_lines, EVAL_FIELDS, required=bool(due and due[0] < episode))
+        have = [(int(r["episode"]), r["layout"]) for r in rows]
+        want = [(e, layout) for e in due for layout in cfg.eval_layouts]
+        pending = None
+        last_due = bool(due) and due[-1] == episode
+        unfinished = episode == cfg.episodes and self.read_json("summary.json") is None
+        if last_due and (have != want or unfinished):
+            # The evaluation after the checkpoint's episode did not finish (or the final summary was
+            # not written): drop its rows, to be redone before training goes on.
+            pending = episode
+            n_have = len(have)
+            have = [h for h in have if h[0] != episode]
+            want = [w for w in want if w[0] != episode]
+            eval_lines = eval_lines[: len(eval_lines) - (n_have - len(have))]
+        if have != want:
+            self._damaged(evals, episode, f"it has {len(have)} evaluation rows where {len(want)} are due")
+        # Consistent: now write.
+        removed = clean_partials(self.path) + remove_temp_files([self.path, self.checkpoints])
+        for path, lines, fields in ((metrics, metric_lines, METRIC_FIELDS), (evals, eval_lines, EVAL_FIELDS)):
+            text = "".join(lines) if lines else (",".join(fields) + "\n" if path.exists() else "")
+            if text and (not path.exists() or path.read_bytes() != text.encode()):
+                atomic_write_text(path, text)
+        return removed, pending
+
+    def _parse(self, path: Path, lines: list[str], fields: list[str], required: bool) -> list[dict[str, str]]:
+        if not lines:
+            if required:
+                self._damaged(path, None, "it is missing" if not path.exists() else "its header is missing or cut")
+            return []
+        if lines[0].rstrip("\r\n").split(",") != fields:
+            self._damaged(path, None, "its header is missing or cut")
+        return list(csv.DictReader(lines))
+
+    def _damaged(self, path: Path, episode: int | None, what: str) -> None:
+        at = f" (the checkpoint is after episode {episode})" if episode is not None else ""
+        raise RunFolderError(
+            f"{path.name} of run {str(self.path)!r} does not match its checkpoint{at}: {what}; "
+            "restore the file or start the run again with --overwrite"
+        )
 
     def check_writable(self) -> None:
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            probe = self.path / f".write-test-{os.getpid()}"
+            probe = temp_path(self.path / "write-test")
             probe.write_text("ok")
             probe.unlink()
         except OSError as err:
@@ -107,3 +201,15 @@ class RunFolder:
     def read_json(self, name: str) -> Any:
         path = self.path / name
         return json.loads(path.read_text()) if path.exists() else None
+
+
+def _spans(episodes: list[int]) -> str:
+    """`[1, 2, 3, 7, 8]` -> `episodes 1-3, 7-8`."""
+    if not episodes:
+        return "no episodes"
+    spans, start = [], episodes[0]
+    for a, b in zip(episodes, [*episodes[1:], None], strict=True):
+        if b != a + 1:
+            spans.append(f"{start}-{a}" if a != start else f"{a}")
+            start = b
+    return "episodes " + ", ".join(spans)

@@ -5,11 +5,25 @@ progress bar, periodic evaluations (recorded to mp4 and MCAP), checkpoints, sign
 `run.train()` trains to the end of the budget. SIGINT or SIGTERM finishes the current episode,
 saves a checkpoint and raises `Interrupted` (a second Ctrl-C stops at once; the last checkpoint
 still stands). The resumed run equals the uninterrupted one (tests/test_train_script.py).
+
+What can go wrong, and what happens (tests/test_faults.py):
+- a signal during an evaluation: the checkpoint of that episode is saved, the half-made recording
+  deleted, and the resumed run does that evaluation again before it trains on;
+- `last.pt` unreadable (killed while it was written): resume from the newest `episode_N.pt`;
+- `config.json` other than the checkpoint's, or CSVs that lack rows the checkpoint has done:
+  `RunFolderError`, nothing changed;
+- a run resumed after its end: `complete` is True and `train()` changes nothing;
+- a learner that diverges (non-finite actions or parameters): `DivergedError`, and no checkpoint of
+  the diverged state is written (the last good one stays);
+- a full disk: `RunFolderError` naming the folder and its free space; the last complete
+  checkpoint and CSV rows stay, and no recording gets a final name unless it is complete.
 """
 
 from __future__ import annotations
 
+import errno
 import math
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -21,7 +35,8 @@ import torch
 from vcep_mj.baseline import ScriptedPolicy
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
-from vcep_mj.errors import CheckpointError, RunFolderError
+from vcep_mj.errors import CheckpointError, DivergedError, RecordingError, RunFolderError
+from vcep_mj.fileio import remove_temp_files
 from vcep_mj.recording import EpisodeRecorder, gl_available
 from vcep_mj.run.folder import RunFolder
 from vcep_mj.training import EpisodeStats, evaluate, make_env, train_episodes
@@ -40,6 +55,7 @@ class Run:
         self.folder, self.cfg, self.agent, self.env = folder, cfg, agent, env
         self.dir = folder.path
         self.start_episode, self.log = start_episode, log
+        self.pending_eval: int | None = None  # an evaluation a resumed run must redo first
         self.stop_signal: str | None = None
         self._saved_episode = -1
         self.videos = cfg.video
@@ -56,30 +72,48 @@ class Run:
 
     # ------------------------------------------------------------------------------ creation
     @classmethod
-    def create(cls, run_dir: str | Path, cfg: Config, overwrite: bool = False, log=print) -> Run:
-        folder = RunFolder(run_dir)
-        folder.create(cfg, overwrite=overwrite)
+    def create(cls, run_dir: str | Path | RunFolder, cfg: Config, overwrite: bool = False, log=print) -> Run:
+        """Check everything (config, folder, env, agent) before writing anything, then start the run."""
+        folder = run_dir if isinstance(run_dir, RunFolder) else RunFolder(run_dir)
+        cfg.validate()
+        folder.check_can_create(overwrite)
         torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)  # the training env, also read for the agent's sizes
         agent = DDPG(env.observation_space.shape[0], env.action_space.shape[0], cfg)
-        run = cls(folder, cfg, agent, env, start_episode=1, log=log)
-        run._write_baseline()
+        with _disk_errors(folder):
+            folder.create(cfg, overwrite=overwrite)
+            run = cls(folder, cfg, agent, env, start_episode=1, log=log)
+            run._write_baseline()
         return run
 
     @classmethod
     def resume(cls, run_dir: str | Path, log=print) -> Run:
+        """Continue a run from its newest readable checkpoint (see the module docstring)."""
         folder = RunFolder(run_dir)
         cfg = folder.read_config()
         folder.check_writable()
         torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)
         try:
-            agent, _ = DDPG.load(folder.last_checkpoint, env.observation_space.shape[0], env.action_space.shape[0])
+            agent, _ = folder.load_checkpoint(env.observation_space.shape[0], env.action_space.shape[0], log)
         except CheckpointError as err:
             raise RunFolderError(str(err)) from None
-        for p in folder.prepare_resume(agent.episode):
+        differ = [k for k, v in cfg.to_dict().items() if agent.cfg.to_dict().get(k) != v]
+        if differ:
+            shown = ", ".join(f"{k} ({getattr(cfg, k)!r} vs {getattr(agent.cfg, k)!r})" for k in differ[:4])
+            raise RunFolderError(f"config.json of {str(folder.path)!r} differs from its checkpoint in {shown}")
+        with _disk_errors(folder):
+            removed, pending = folder.prepare_resume(cfg, agent.episode)
+        for p in removed:
             log(f"removed half-written {p.name}")
-        return cls(folder, cfg, agent, env, start_episode=agent.episode + 1, log=log)
+        run = cls(folder, cfg, agent, env, start_episode=agent.episode + 1, log=log)
+        run.pending_eval = pending
+        return run
+
+    @property
+    def complete(self) -> bool:
+        """True when the budget is trained, evaluated and summarised: `train()` would change nothing."""
+        return self.start_episode > self.cfg.episodes and self.pending_eval is None
 
     # ------------------------------------------------------------------------------ training
     def train(self, progress: bool = True) -> dict[str, Any]:
@@ -87,7 +121,9 @@ class Run:
         from tqdm import tqdm
 
         cfg = self.cfg
-        tb = SummaryWriter(str(self.folder.tb), purge_step=self.start_episode)
+        if self.complete:
+            return self.folder.read_json("summary.json") or {}
+        tb = SummaryWriter(str(self.folder.tb), purge_step=self.pending_eval or self.start_episode)
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         t_start = time.perf_counter()
         totals = {"steps": 0}
@@ -123,10 +159,18 @@ class Run:
                 raise Interrupted
 
         try:
-            train_episodes([self.env], self.agent, self.start_episode, cfg.episodes, on_episode)
+            with _disk_errors(self.folder):
+                if self.pending_eval is not None:  # a resumed run first redoes the evaluation it lost
+                    last_eval = self._evaluate(self.pending_eval, tb)
+                    self._saved_episode = self.pending_eval
+                    self.pending_eval = None
+                    if self.stop_signal:
+                        raise Interrupted
+                train_episodes([self.env], self.agent, self.start_episode, cfg.episodes, on_episode)
         except Interrupted:
-            if self._saved_episode != self.agent.episode:
-                self._checkpoint(self.agent.episode)
+            with _disk_errors(self.folder):
+                if self._saved_episode != self.agent.episode:
+                    self._checkpoint(self.agent.episode)
             self.log(f"\n{self.stop_signal}: stopped after episode {self.agent.episode}; checkpoint saved.")
             raise
         finally:
@@ -142,7 +186,9 @@ class Run:
             "env_steps_per_s": totals["steps"] / max(wall, 1e-9),
             "final_eval": last_eval,
         }
-        self.folder.write_json("summary.json", summary)
+        with _disk_errors(self.folder):
+            self.folder.write_json("summary.json", summary)
+        remove_temp_files([self.folder.path, self.folder.checkpoints])
         return summary
 
     def _on_signal(self, signum, frame) -> None:
@@ -151,6 +197,13 @@ class Run:
         signal.signal(signum, signal.SIG_DFL if signum != signal.SIGINT else signal.default_int_handler)
 
     def _checkpoint(self, episode: int) -> None:
+        nets = self.agent.nets
+        if not all(bool(torch.isfinite(net.flat).all()) for net in (nets.actor, nets.critic)):
+            raise DivergedError(
+                f"training diverged by episode {episode}: the networks hold non-finite parameters; likely cause: "
+                f"learning rates too high (actor_lr {self.cfg.actor_lr}, critic_lr {self.cfg.critic_lr}); "
+                f"the last good checkpoint is kept (episode {max(self._saved_episode, self.start_episode - 1)})"
+            )
         self._saved_episode = episode
         for path in self.folder.checkpoint_paths(episode):
             self.agent.save(path)
@@ -201,3 +254,28 @@ class Run:
             for layout, env in self.eval_envs.items()
         }
         self.folder.write_json("baseline.json", out)
+
+
+class _disk_errors:
+    """Turn a full disk (or a file-size limit) into a RunFolderError naming the folder and its free space."""
+
+    def __init__(self, folder: RunFolder) -> None:
+        self.folder = folder
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        full = isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+        if full or isinstance(exc, RecordingError):
+            try:
+                free = f"{shutil.disk_usage(self.folder.path).free / 1e6:.1f} MB free"
+            except OSError:
+                free = "free space unknown"
+            where = str(getattr(exc, "filename", None) or self.folder.path)
+            why = exc.strerror if isinstance(exc, OSError) else str(exc)
+            raise RunFolderError(
+                f"no space to write in {where!r} ({why}; {free} there); the last complete checkpoint "
+                "is kept: free some space, then resume the run"
+            ) from None
+        return False

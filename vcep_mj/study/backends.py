@@ -18,9 +18,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vcep_mj.errors import VcepError
 from vcep_mj.fileio import atomic_write_json
 from vcep_mj.study.plan import Job, checkpoint_path, code_fingerprint, group_jobs, group_work
 from vcep_mj.study.worker import run_group
+
+
+class StudyLockedError(VcepError):
+    """Another process holds the study folder's lock."""
 
 
 class LocalBackend:
@@ -126,7 +131,13 @@ def load_done(study_dir: Path, jobs: list[Job], log: Callable[[str], None] = pri
         path = job_dir / f"{job.job_id}.json"
         if not path.exists():
             continue
-        result = json.loads(path.read_text())
+        try:
+            result = json.loads(path.read_text())
+            if not isinstance(result, dict) or not {"job", "code", "curve", "evals"} <= set(result):
+                raise ValueError("not a job result")
+        except ValueError as err:  # truncated, empty or malformed (json.JSONDecodeError is a ValueError)
+            log(f"{job.job_id}: {path.name} is unreadable ({err}); it will be run again")
+            continue
         if result.get("code") != code:
             log(f"{job.job_id}: result from other code ({result.get('code')} != {code}); it will be run again")
         elif _definition(result["job"]) != _definition(dataclasses.asdict(job)):
@@ -147,8 +158,15 @@ def run_study(
     returns (results by job id, errors by job id)."""
     job_dir = Path(study_dir) / "jobs"
     job_dir.mkdir(parents=True, exist_ok=True)
+    with StudyLock(Path(study_dir), log):
+        return _run_study(study_dir, jobs, backend, log, group_size)
+
+
+def _run_study(study_dir, jobs, backend, log, group_size):
+    job_dir = Path(study_dir) / "jobs"
     results: dict[str, dict] = load_done(study_dir, jobs, log)
     errors: dict[str, str] = {}
+    _redo_lost_checkpoints(jobs, results, log)
     todo = [job for job in jobs if job.job_id not in results]
     if results:
         log(f"{len(results)} jobs already done, {len(todo)} to run")
@@ -175,3 +193,76 @@ def run_study(
     if todo:
         backend.run(group_jobs(todo, group_size), Path(study_dir), on_done)
     return results, errors
+
+
+def _redo_lost_checkpoints(jobs: list[Job], results: dict[str, dict], log: Callable[[str], None]) -> None:
+    """A branch that still has to run needs its chain's checkpoint: where that file is missing or
+    unreadable, the chain (deterministic) runs again to write it."""
+    from vcep_mj.checkpoint import check, read_file
+    from vcep_mj.errors import CheckpointError
+
+    for job in jobs:
+        if job.job_id in results or job.start_checkpoint is None:
+            continue
+        chain = f"nature_seed{job.seed}"
+        if chain not in results:
+            continue
+        try:
+            check(read_file(job.start_checkpoint))
+        except CheckpointError as err:
+            log(f"{job.job_id} needs {err}; {chain} runs again to write it")
+            del results[chain]
+
+
+class StudyLock:
+    """One study folder, one `compare.py` at a time: `jobs/.lock` holds the holder's pid, host and
+    start time. A second invocation gets a StudyLockedError; a lock whose process is gone (same
+    host, pid not running) is taken over, with a note."""
+
+    def __init__(self, study_dir: Path, log: Callable[[str], None] = print) -> None:
+        self.path, self.log = Path(study_dir) / "jobs" / ".lock", log
+
+    def __enter__(self) -> StudyLock:
+        import socket
+
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder.get("host") == me["host"] and not _alive(holder.get("pid")):
+                    self.log(f"note: taking over the stale lock of pid {holder.get('pid')} (no longer running)")
+                    self.path.unlink(missing_ok=True)
+                    continue
+                raise StudyLockedError(
+                    f"study folder {str(self.path.parent.parent)!r} is in use by pid {holder.get('pid')} on "
+                    f"{holder.get('host')} since {holder.get('started')}; wait for it to finish (or, if that "
+                    f"process is gone, remove {str(self.path)!r})"
+                ) from None
+            with os.fdopen(fd, "w") as f:
+                f.write(json.dumps(me))
+            return self
+        raise StudyLockedError(f"could not take the lock {str(self.path)!r}")
+
+    def __exit__(self, *exc: object) -> None:
+        self.path.unlink(missing_ok=True)
+
+    def _holder(self) -> dict:
+        try:
+            holder = json.loads(self.path.read_text())
+            return holder if isinstance(holder, dict) else {}
+        except (OSError, ValueError):
+            return {}  # half-written by a process killed at once: stale too, unless it is alive
+
+
+def _alive(pid: object) -> bool:
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

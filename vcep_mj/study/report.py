@@ -212,16 +212,26 @@ def invocation_lines(log_path: Path) -> list[str]:
     """The recorded invocations that computed jobs under the current code, one line each."""
     if not log_path.exists():
         return []
-    code, out = code_fingerprint(), []
+    code, out, bad = code_fingerprint(), [], 0
     for line in log_path.read_text().splitlines():
-        r = json.loads(line)
+        try:
+            r = json.loads(line)
+            if not isinstance(r, dict):
+                raise ValueError
+        except ValueError:  # a line cut by a killed process
+            bad += bool(line.strip())
+            continue
         if r.get("code") != code:
             continue
         note = f" ({r['source']})" if r.get("source") else ""
         out.append(
-            f"- Computed by: {r['date']}, `{r['command']}`: {r['jobs_run']} jobs in {r['wall_min']} min on "
-            f"{r['workers']} workers, groups of up to {r['group_size']} seeds ({r['machine']}){note}."
+            f"- Computed by: {r.get('date')}, `{r.get('command')}`: {r.get('jobs_run')} jobs in "
+            f"{r.get('wall_min')} min on "
+            f"{r.get('workers')} workers, groups of up to {r.get('group_size')} seeds "
+            f"({r.get('machine')}){note}."
         )
+    if bad:
+        out.append(f"- ({bad} unreadable line(s) of {log_path.name} skipped.)")
     return out
 
 
