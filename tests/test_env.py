@@ -82,9 +82,11 @@ def _steady_state(env, action, steps=40, skip=15):
 
 
 @pytest.mark.parametrize("action", [0.0, 0.5, -0.5, 1.0])
-def test_measured_speed_and_yaw_rate_match_commands(action):
-    env = PathPlanningEnv(collision="terminate")
-    v, w = _steady_state(env, action)
+@pytest.mark.parametrize("speeds", [(0.5, 1.5), (0.5, 4.0), (0.8, 1.0)])  # the default; wheels at the env's bound
+def test_measured_speed_and_yaw_rate_match_commands(action, speeds):
+    env = PathPlanningEnv(collision="terminate", forward_speed=speeds[0], max_yaw_rate=speeds[1])
+    # 2 s of steady state after 0.8 s (fewer steps at the higher speeds, which reach a wall sooner).
+    v, w = _steady_state(env, action) if speeds == (0.5, 1.5) else _steady_state(env, action, steps=28, skip=8)
     assert v == pytest.approx(env.forward_speed, rel=0.05)
     if action == 0.0:
         assert abs(w) < 0.01

@@ -321,8 +321,10 @@ def test_env_rejects_a_layout_with_no_path_and_bounds_its_speeds():
     env = PathPlanningEnv()
     with pytest.raises(ValueError, match="no collision-free path"):
         env.reset(options={"layout": wall})
-    with pytest.raises(ValueError, match="forward_speed must be <= 2.0"):
+    with pytest.raises(ValueError, match="exceeds the 0.9 m/s a wheel servo follows"):
         PathPlanningEnv(forward_speed=1e6)
+    with pytest.raises(ValueError, match="exceeds the 0.9 m/s"):
+        PathPlanningEnv(forward_speed=0.5, max_yaw_rate=5.0)  # the outer wheel would need 1.0 m/s
     with pytest.raises(ValueError, match="reward weight progress"):
         RewardWeights(progress=float("nan"))
 

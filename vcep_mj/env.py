@@ -26,10 +26,9 @@ __all__ = [
 ]
 
 COLLISION_MODES = ("respawn", "terminate")
-MAX_FORWARD_SPEED = 2.0
-"""m/s: the largest forward speed the env accepts (the wheel servos track it; tests measure 0.5 m/s)."""
-MAX_YAW_RATE = 6.0
-"""rad/s: the largest turn rate at action 1 the env accepts."""
+TRACKED_SHARE = 0.9
+"""Share of a wheel servo's range (ctrlrange x wheel radius: 1 m/s) the env lets a wheel use; up to it
+the tests measure forward speed within 5% and turn rate within 10% of the commands."""
 
 
 def _is_real(value: Any) -> bool:
@@ -124,8 +123,10 @@ class PathPlanningEnv(gym.Env):
     | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
     |                 |             | `"random"` (drawn at each reset) or a `Layout`/dict            |
     | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
-    | `forward_speed` | 0.5         | commanded forward speed (m/s), in (0, 2]                       |
-    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, in (0, 6]                       |
+    | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
+    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0; with `forward_speed`, a    |
+    |                 |             | wheel's speed `v + omega * track / 2` must stay within 0.9 m/s |
+    |                 |             | (90% of ctrlrange 25 rad/s x radius 0.04 m), what it tracks    |
     | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
     | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
     | `ray_angle_deg` | 45          | angle of the side rays from the heading, in (0, 90]            |
@@ -140,7 +141,9 @@ class PathPlanningEnv(gym.Env):
     | `camera`        | `"top"`     | `"top"`, `"follow"` or any camera of the scene                 |
 
     `reset(options={"layout": ..., "start": (x, y, yaw), "goal": (x, y)})` overrides the layout, the
-    start pose or the goal for the episodes that follow (until another override).
+    start pose or the goal for the episodes that follow (until another override). A layout given
+    here or to the constructor is checked: start and goal inside the arena and clear of every box
+    (by the robot's clearance), and joined by a collision-free path; else `ValueError`.
 
     ## Version History
     - v0: first version.
@@ -176,12 +179,6 @@ class PathPlanningEnv(gym.Env):
         ):
             if not (_is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name, value, limit in (
-            ("forward_speed", forward_speed, MAX_FORWARD_SPEED),
-            ("max_yaw_rate", max_yaw_rate, MAX_YAW_RATE),
-        ):
-            if value > limit:
-                raise ValueError(f"{name} must be <= {limit} (what the wheel servos track), got {value!r}")
         if not (math.isfinite(d_min) and d_min >= 0):
             raise ValueError(f"d_min must be a finite number >= 0, got {d_min!r}")
         if d_min >= d_max:
@@ -214,6 +211,15 @@ class PathPlanningEnv(gym.Env):
 
         self.builder = SceneBuilder(model_path, self.ray_angle_deg)
         self.model_path = self.builder.model_path
+        wheel_limit = TRACKED_SHARE * self.builder.wheel_speed_limit_m_s
+        needed = self.forward_speed + self.max_yaw_rate * self.builder.track_m / 2
+        if needed > wheel_limit + 1e-9:
+            raise ValueError(
+                f"forward_speed + max_yaw_rate * track / 2 = {needed:.3g} m/s exceeds the {wheel_limit:.3g} m/s "
+                f"a wheel servo follows ({TRACKED_SHARE:.0%} of its ctrlrange times the wheel radius, "
+                f"{str(self.model_path)!r}): the robot could not track forward_speed={forward_speed!r}, "
+                f"max_yaw_rate={max_yaw_rate!r}"
+            )
         self.goal_radius = self.builder.goal_radius_m if goal_radius is None else float(goal_radius)
         self.default_layout = self.builder.default_layout
         self.arena_half_m = self.builder.arena_half_m

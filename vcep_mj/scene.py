@@ -82,6 +82,12 @@ class SceneBuilder:
         self.arena_half_m = float(base.geom("floor").size[0])
         self.goal_radius_m = float(base.site("goal").size[0])
         self.timestep = float(base.opt.timestep)
+        self.track_m = float(abs(base.body("left_wheel").pos[1] - base.body("right_wheel").pos[1]))
+        wheel_radius = float(base.geom("left_wheel").size[0])
+        ranges = [base.actuator(n).ctrlrange for n in ("left_wheel", "right_wheel")]
+        limited = all(base.actuator(n).ctrllimited for n in ("left_wheel", "right_wheel"))
+        # The fastest wheel rim speed (m/s) a velocity servo is asked for and can follow.
+        self.wheel_speed_limit_m_s = min(float(abs(r).min()) for r in ranges) * wheel_radius if limited else math.inf
         self._default_model = base  # the default layout never needs a recompile
 
     def build(self, boxes: tuple[Box, ...]) -> Scene:
