@@ -316,6 +316,14 @@ class DDPG:
         single = obs.ndim == 1
         if single and len(agents) != 1:
             raise ValueError(f"one observation of shape {obs.shape} for {len(agents)} agents")
+        if len(agents) == 1:  # one agent (K = 1, or agent k's policy): the same, with less Python
+            m, x = self.members[agents[0]], obs.reshape(1, 1, self.obs_dim)
+            if explore and m.warming_up:
+                a = m.random_action()
+            else:
+                p = self.nets.actor.forward_numpy(x, None if len(self.members) == 1 else agents[0])[0, 0]
+                a = m.add_noise(p) if explore else p.astype(np.float32)
+            return a if single else a[None]
         members = [self.members[k] for k in agents]
         out = np.empty((len(agents), self.action_dim), dtype=np.float32)
         if explore and all(m.warming_up for m in members):
