@@ -270,7 +270,7 @@ def test_a_checkpoint_with_the_marker_but_bad_content_is_a_one_line_error(tmp_pa
 )
 def test_a_bad_flag_is_one_line_and_writes_nothing(tmp_path, capsys, flags, match):
     out = tmp_path / "runs"
-    code, err = _main("train", ["--out", str(out), "--name", "r", *flags, "--no-progress"], capsys)
+    code, err = _main("train", ["--out", str(out), "--name", "r", "--preset", "paper", *flags, "--no-progress"], capsys)
     assert code == 2, err
     assert match in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists() or not any(out.rglob("*"))

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN = [sys.executable, str(ROOT / "scripts" / "train.py")]
 TINY = [
-    "--max-episode-steps", "30", "--learning-starts", "40", "--batch-size", "16",
+    "--preset", "paper", "--max-episode-steps", "30", "--learning-starts", "40", "--batch-size", "16",
     "--hidden-sizes", "16", "16", "--eval-episodes", "1", "--no-progress",
 ]  # fmt: skip
 

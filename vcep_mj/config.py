@@ -8,15 +8,24 @@ once, where they are used (`vcep_mj.buffer`, `vcep_mj.layouts`, `vcep_mj.env`), 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    from tomllib import loads as _toml_loads
+else:  # pragma: no cover
+    from tomli import loads as _toml_loads
 
 from vcep_mj.buffer import PAPER_C0, PAPER_CAPACITY_GAMMA, LearningCurveCapacity, TwoPhaseCapacity, check_variant
 from vcep_mj.env import check_collision_mode
 from vcep_mj.errors import ConfigError
-from vcep_mj.layouts import resolve_layout_name
+from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
 
 NOISE_KINDS = ("gaussian", "ou")
+_TUPLES = ("hidden_sizes", "eval_layouts", "random_boxes", "random_box_half_m", "random_walls", "random_wall_length_m")
 MAX_COUNT = 10**9
 """Largest episode, step and batch count a config takes."""
 MAX_CAPACITY = 10**8
@@ -65,6 +74,18 @@ class Config:
     """Uniform jitter (m) of the start position per axis at each reset (0: the paper's fixed start)."""
     start_noise_yaw_deg: float = 10.0
     """Uniform jitter (degrees) of the start heading at each reset."""
+    random_boxes: tuple[int, ...] = RandomLayoutSpec.boxes
+    """Random layouts: number of boxes, (min, max)."""
+    random_box_half_m: tuple[float, ...] = RandomLayoutSpec.box_half_m
+    """Random layouts: half extent of a box side in metres, (min, max)."""
+    random_walls: tuple[int, ...] = RandomLayoutSpec.walls
+    """Random layouts: number of wall segments (0.1 m thick), (min, max)."""
+    random_wall_length_m: tuple[float, ...] = RandomLayoutSpec.wall_length_m
+    """Random layouts: wall length in metres, (min, max)."""
+    random_blocked_share: float = RandomLayoutSpec.blocked_share
+    """Random layouts: share whose straight start-goal line a box crosses."""
+    random_heading: bool = RandomLayoutSpec.random_heading
+    """Random layouts: start heading uniform (else facing the goal)."""
     # ---- networks and optimisation
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden layer widths of actor and critic (the paper: two layers)."""
@@ -190,6 +211,37 @@ class Config:
         if self.video_width % 16 or self.video_height % 16:
             raise ValueError(f"video size must be multiples of 16 pixels, got {self.video_width} x {self.video_height}")
         self._check_batch_fits_capacity()
+        self.random_spec()
+
+    def random_spec(self) -> RandomLayoutSpec:
+        """The random-layout distribution of these settings (`layout="random"`)."""
+        for name in ("random_boxes", "random_box_half_m", "random_walls", "random_wall_length_m"):
+            if len(getattr(self, name)) != 2:
+                raise ValueError(f"{name} must be two numbers (min, max), got {getattr(self, name)!r}")
+        fields = {
+            "boxes": "random_boxes",
+            "box_half_m": "random_box_half_m",
+            "walls": "random_walls",
+            "wall_length_m": "random_wall_length_m",
+            "blocked_share": "random_blocked_share",
+        }
+        try:
+            return self._random_spec()
+        except ValueError as err:
+            message = str(err)
+            for spec_name, field_name in sorted(fields.items(), key=lambda kv: -len(kv[0])):
+                message = message.replace(f"random layout {spec_name} ", f"{field_name} ")
+            raise ValueError(message) from None
+
+    def _random_spec(self) -> RandomLayoutSpec:
+        return RandomLayoutSpec(
+            boxes=(int(self.random_boxes[0]), int(self.random_boxes[1])),
+            box_half_m=(float(self.random_box_half_m[0]), float(self.random_box_half_m[1])),
+            walls=(int(self.random_walls[0]), int(self.random_walls[1])),
+            wall_length_m=(float(self.random_wall_length_m[0]), float(self.random_wall_length_m[1])),
+            blocked_share=self.random_blocked_share,
+            random_heading=self.random_heading,
+        )
 
     def _check_batch_fits_capacity(self) -> None:
         """A batch larger than every capacity the schedule reaches would never be sampled: no learning."""
@@ -219,8 +271,8 @@ class Config:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["hidden_sizes"] = list(self.hidden_sizes)
-        d["eval_layouts"] = list(self.eval_layouts)
+        for name in _TUPLES:
+            d[name] = list(getattr(self, name))
         return d
 
     @classmethod
@@ -230,8 +282,57 @@ class Config:
         if unknown:
             raise ConfigError(f"unknown config keys {sorted(unknown)}")
         d = dict(d)
-        if "hidden_sizes" in d:
-            d["hidden_sizes"] = tuple(d["hidden_sizes"])
-        if "eval_layouts" in d:
-            d["eval_layouts"] = tuple(d["eval_layouts"])
+        for name in _TUPLES:
+            if name in d:
+                if not isinstance(d[name], (list, tuple)):
+                    raise ConfigError(f"{name} must be a list, got {d[name]!r}")
+                d[name] = tuple(d[name])
         return cls(**d)
+
+
+PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+"""The shipped presets: `paper` (the paper's settings) and `tuned` (the project's best, the default
+of scripts/train.py), one TOML file each."""
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def read_config_file(path: str | Path) -> dict:
+    """The fields in a TOML (or JSON) config file: Config field names, values as in config.json.
+    ConfigError naming the file for a missing file, bad syntax or an unknown field."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        text = path.read_text()
+        values = json.loads(text) if path.suffix == ".json" else _toml_loads(text)
+    except ValueError as err:
+        raise ConfigError(
+            f"config file {str(path)!r} is not valid {path.suffix[1:].upper() or 'TOML'}: {err}"
+        ) from None
+    if not isinstance(values, dict):
+        raise ConfigError(f"config file {str(path)!r} must hold a table of fields")
+    unknown = sorted(set(values) - {f.name for f in dataclasses.fields(Config)})
+    if unknown:
+        raise ConfigError(f"config file {str(path)!r} has unknown fields {unknown}")
+    return values
+
+
+def preset(name: str) -> dict:
+    """The fields a preset sets (`preset_names()`), read from its TOML file."""
+    if name not in preset_names():
+        raise ConfigError(f"unknown preset {name!r}; allowed: {preset_names()}")
+    return read_config_file(PRESETS_DIR / f"{name}.toml")
+
+
+def build_config(preset_name: str | None = None, config_file: str | Path | None = None, **fields) -> Config:
+    """`Config()` with a preset's fields, then a config file's, then `fields` (each overriding the last)."""
+    values = Config().to_dict()
+    if preset_name is not None:
+        values.update(preset(preset_name))
+    if config_file is not None:
+        values.update(read_config_file(config_file))
+    values.update(fields)
+    return Config.from_dict(values)

@@ -12,7 +12,15 @@ import numpy as np
 from gymnasium import spaces
 
 from vcep_mj._mj import mujoco
-from vcep_mj.layouts import NAMED_LAYOUTS, Layout, check_layout, random_layout, resolve_layout_name
+from vcep_mj.layouts import (
+    NAMED_LAYOUTS,
+    Layout,
+    RandomLayoutSpec,
+    check_layout,
+    is_layout_file,
+    random_layout,
+    resolve_layout_name,
+)
 from vcep_mj.scene import DEFAULT_SCENE, MODELS_DIR, RANGE_SENSORS, RAY_SITES, Scene, SceneBuilder, draw_rays
 
 __all__ = [
@@ -121,7 +129,9 @@ class PathPlanningEnv(gym.Env):
     | argument        | default     | meaning                                                        |
     |-----------------|-------------|----------------------------------------------------------------|
     | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
-    |                 |             | `"random"` (drawn at each reset) or a `Layout`/dict            |
+    |                 |             | `"random"` (drawn at each reset), a `Layout`/dict, or a path   |
+    |                 |             | to a .json/.toml layout file (`Layout.from_file`)              |
+    | `random_spec`   | defaults    | `RandomLayoutSpec` (or its dict): what `"random"` draws        |
     | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
     | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
     | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0; with `forward_speed`, a    |
@@ -164,6 +174,7 @@ class PathPlanningEnv(gym.Env):
         frame_skip: int = 10,
         start_noise_m: float = 0.0,
         start_noise_yaw_deg: float = 0.0,
+        random_spec: RandomLayoutSpec | dict[str, Any] | None = None,
         reward: RewardWeights | None = None,
         model_path: str | Path | None = None,
         render_mode: str | None = None,
@@ -206,6 +217,11 @@ class PathPlanningEnv(gym.Env):
         self.start_noise_m = float(start_noise_m)
         self.start_noise_yaw = math.radians(start_noise_yaw_deg)
         self.weights = reward or RewardWeights()
+        if isinstance(random_spec, dict):
+            random_spec = RandomLayoutSpec(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in random_spec.items()}
+            )
+        self.random_spec = random_spec or RandomLayoutSpec()
         self.render_mode = render_mode
         self.width, self.height, self.camera = int(width), int(height), camera
 
@@ -261,7 +277,10 @@ class PathPlanningEnv(gym.Env):
             resolve_layout_name(layout)
             if layout == "random":
                 return "random"
-            resolved = self.default_layout if layout == "default" else NAMED_LAYOUTS[layout]
+            if is_layout_file(layout):
+                resolved = Layout.from_file(layout)
+            else:
+                resolved = self.default_layout if layout == "default" else NAMED_LAYOUTS[layout]
         else:
             resolved = Layout.from_dict(layout)
         check_layout(resolved, self.arena_half_m, require_path=True)
@@ -293,7 +312,7 @@ class PathPlanningEnv(gym.Env):
             self._goal_override = _pose(options["goal"], 2, "goal")  # type: ignore[assignment]
 
         if self._layout_arg == "random":
-            layout = random_layout(self.np_random, self.arena_half_m)
+            layout = random_layout(self.np_random, self.arena_half_m, self.random_spec)
         else:
             layout = self._layout_arg  # type: ignore[assignment]
         if self._start_override or self._goal_override:

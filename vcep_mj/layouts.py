@@ -11,11 +11,23 @@ circle can travel from start to goal without touching anything.
 from __future__ import annotations
 
 import heapq
+import json
 import math
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    from tomllib import loads as _toml_loads
+else:  # pragma: no cover
+    from tomli import loads as _toml_loads
+
+LAYOUT_FILE_SUFFIXES = (".json", ".toml")
+LAYOUTS_DIR = Path(__file__).resolve().parent.parent / "models" / "layouts"
+"""The shipped layout files: `heldout/` (the held-out suite, see `HELDOUT_SUITE`)."""
 
 #: Radius (m) of a circle that holds the robot in every heading (chassis 0.24 x 0.16 m, wheels to
 #: +-0.112 m): the inflation used by the free-path checks.
@@ -85,6 +97,25 @@ class Layout:
             "goal": list(self.goal),
         }
 
+    @classmethod
+    def from_file(cls, path: str | Path) -> Layout:
+        """A layout from a JSON or TOML file with the keys of `from_dict` (`boxes` as a list of
+        `[x, y, half_x, half_y]`, `start` `[x, y, yaw]` with yaw in radians, `goal` `[x, y]`,
+        optional `name`: else the file's stem). ValueError naming the file for any problem."""
+        path = Path(path)
+        if path.suffix not in LAYOUT_FILE_SUFFIXES:
+            raise ValueError(f"layout file {str(path)!r} must end in .json or .toml")
+        if not path.is_file():
+            raise ValueError(f"layout file {str(path)!r} does not exist")
+        try:
+            text = path.read_text()
+            spec = _toml_loads(text) if path.suffix == ".toml" else json.loads(text)
+            if isinstance(spec, dict):
+                spec = {"name": path.stem, **spec}
+            return cls.from_dict(spec)
+        except (ValueError, TypeError) as err:  # json/toml decode errors are ValueErrors
+            raise ValueError(f"layout file {str(path)!r}: {err}") from None
+
 
 def _deg(d: float) -> float:
     return math.radians(d)
@@ -133,18 +164,33 @@ NAMED_LAYOUTS: dict[str, Layout] = {
         "heldout_mirror",
     ),
 }
+# The held-out suite's other layouts are files (models/layouts/heldout/*.json, drawn by
+# scripts/make_heldout.py or made by hand); they join the named layouts under their file names.
+for _path in sorted((LAYOUTS_DIR / "heldout").glob("*.json")):
+    NAMED_LAYOUTS[_path.stem] = Layout.from_file(_path)
 HELDOUT_LAYOUTS: tuple[str, ...] = tuple(n for n in NAMED_LAYOUTS if n.startswith("heldout_"))
+HELDOUT_SUITE: tuple[str, ...] = ("default", *HELDOUT_LAYOUTS)
+"""The held-out suite: layouts never trained on by default (`default` included: the training
+world is `random`), for measuring generalisation, never for choosing hyperparameters."""
 
 
 LAYOUT_NAMES: tuple[str, ...] = ("default", "random", *NAMED_LAYOUTS)
 """Every layout name the env, `Config` and the scripts take: the scene file's own (`default`), one
-drawn at each reset (`random`), and the named layouts above."""
+drawn at each reset (`random`), and the named layouts above. A path to a layout file (.json or
+.toml, `Layout.from_file`) is taken wherever a name is."""
+
+
+def is_layout_file(name: str) -> bool:
+    return isinstance(name, str) and name.endswith(LAYOUT_FILE_SUFFIXES)
 
 
 def resolve_layout_name(name: str) -> str:
-    """`name` if it is a layout name, else ValueError listing the allowed ones."""
+    """`name` if it is a layout name or a readable layout file, else ValueError saying what is allowed."""
+    if is_layout_file(name):
+        Layout.from_file(name)  # raises with the file's problem
+        return name
     if name not in LAYOUT_NAMES:
-        raise ValueError(f"unknown layout {name!r}; allowed: {list(LAYOUT_NAMES)}")
+        raise ValueError(f"unknown layout {name!r}; allowed: {list(LAYOUT_NAMES)} or a .json/.toml layout file")
     return name
 
 
@@ -255,33 +301,116 @@ def has_free_path(
         reach = grown
 
 
+@dataclass(frozen=True)
+class RandomLayoutSpec:
+    """The distribution `random_layout` draws from (the training world `layout="random"`).
+
+    | field             | default      | meaning                                                          |
+    |-------------------|--------------|------------------------------------------------------------------|
+    | `boxes`           | (3, 6)       | number of boxes, uniform in [min, max]                           |
+    | `box_half_m`      | (0.15, 0.5)  | half extent of a box side (m), uniform, per side                 |
+    | `walls`           | (0, 0)       | number of wall segments (0.1 m thick, along x or y)              |
+    | `wall_length_m`   | (1.0, 3.0)   | wall length (m), uniform                                         |
+    | `blocked_share`   | 0.0          | share of layouts whose straight start-goal line a box crosses    |
+    | `random_heading`  | False        | start yaw uniform in [-pi, pi) (else: facing the goal)           |
+    | `min_start_goal_m`| 3.0          | least start-goal distance (m)                                    |
+
+    Start and goal are uniform over the arena (0.3 m from its walls); boxes and walls keep 0.3 m
+    beyond the robot clearance from both, and every layout has a collision-free path.
+    """
+
+    boxes: tuple[int, int] = (3, 6)
+    box_half_m: tuple[float, float] = (0.15, 0.5)
+    walls: tuple[int, int] = (0, 0)
+    wall_length_m: tuple[float, float] = (1.0, 3.0)
+    blocked_share: float = 0.0
+    random_heading: bool = False
+    min_start_goal_m: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("boxes", "walls", "box_half_m", "wall_length_m"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise ValueError(
+                    f"random layout {name} must be a range (min, max) with 0 <= min <= max, got {(lo, hi)}"
+                )
+        if self.box_half_m[0] <= 0 or self.wall_length_m[0] <= 0:
+            raise ValueError("random layout box and wall sizes must be > 0")
+        if not 0.0 <= self.blocked_share <= 1.0:
+            raise ValueError(f"random layout blocked_share must be in [0, 1], got {self.blocked_share!r}")
+        if not (math.isfinite(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= 6.0):
+            raise ValueError(f"random layout min_start_goal_m must be in [0, 6], got {self.min_start_goal_m!r}")
+
+
+def segment_blocked(layout: Layout, margin: float = 0.0) -> bool:
+    """Whether the straight start-goal segment crosses a box (grown by `margin`)."""
+    (sx, sy), (gx, gy) = layout.start[:2], layout.goal
+    for b in layout.boxes:
+        # Slab test of the segment against the grown box.
+        t0, t1 = 0.0, 1.0
+        for p, d, c, h in ((sx, gx - sx, b.x, b.half_x + margin), (sy, gy - sy, b.y, b.half_y + margin)):
+            if abs(d) < 1e-12:
+                if abs(p - c) > h:
+                    break
+                continue
+            ta, tb = sorted(((c - h - p) / d, (c + h - p) / d))
+            t0, t1 = max(t0, ta), min(t1, tb)
+            if t0 > t1:
+                break
+        else:
+            return True
+    return False
+
+
 def random_layout(
     rng: np.random.Generator,
     arena_half_m: float,
-    n_boxes: tuple[int, int] = (3, 6),
-    half_extent_m: tuple[float, float] = (0.15, 0.5),
-    min_start_goal_m: float = 3.0,
+    spec: RandomLayoutSpec | None = None,
     max_tries: int = 200,
 ) -> Layout:
-    """Draw boxes, start and goal from `rng` until the layout has a free start-to-goal path.
-
-    Start and goal are at least `min_start_goal_m` apart; the start yaw points at the goal. Boxes keep
-    0.3 m clear of start and goal beyond the robot clearance, so the robot never spawns touching one.
-    """
+    """Draw a layout from `spec` (default `RandomLayoutSpec()`) with `rng` until it has a free
+    start-to-goal path (see `RandomLayoutSpec`). With the default spec the draws are those of
+    earlier versions, call for call."""
+    spec = spec or RandomLayoutSpec()
     limit = arena_half_m - 0.3
+    keep_clear = ROBOT_CLEARANCE_M + 0.3
+    # Blocked or not is decided once per layout (redrawing it with each try would favour the kind
+    # that is rejected less often).
+    want_blocked = spec.blocked_share > 0 and rng.random() < spec.blocked_share
     for _ in range(max_tries):
         sx, sy, gx, gy = rng.uniform(-limit, limit, size=4)
-        if math.hypot(gx - sx, gy - sy) < min_start_goal_m:
+        if math.hypot(gx - sx, gy - sy) < spec.min_start_goal_m:
             continue
         boxes = []
-        for _ in range(int(rng.integers(n_boxes[0], n_boxes[1] + 1))):
+        for _ in range(int(rng.integers(spec.boxes[0], spec.boxes[1] + 1))):
             x, y = rng.uniform(-arena_half_m + 0.2, arena_half_m - 0.2, size=2)
-            hx, hy = rng.uniform(*half_extent_m, size=2)
+            hx, hy = rng.uniform(*spec.box_half_m, size=2)
             box = Box(float(x), float(y), float(hx), float(hy))
-            if not (box.contains(sx, sy, ROBOT_CLEARANCE_M + 0.3) or box.contains(gx, gy, ROBOT_CLEARANCE_M + 0.3)):
+            if not (box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear)):
                 boxes.append(box)
-        yaw = math.atan2(gy - sy, gx - sx)
+        if spec.walls[1] > 0:
+            for _ in range(int(rng.integers(spec.walls[0], spec.walls[1] + 1))):
+                x, y = rng.uniform(-arena_half_m + 0.2, arena_half_m - 0.2, size=2)
+                half_length = float(rng.uniform(*spec.wall_length_m)) / 2
+                along_x = bool(rng.random() < 0.5)
+                box = Box(float(x), float(y), half_length if along_x else 0.05, 0.05 if along_x else half_length)
+                if not (box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear)):
+                    boxes.append(box)
+        if spec.random_heading:
+            yaw = float(rng.uniform(-math.pi, math.pi))
+        else:
+            yaw = math.atan2(gy - sy, gx - sx)
         layout = Layout(tuple(boxes), (float(sx), float(sy), yaw), (float(gx), float(gy)), "random")
+        if spec.blocked_share > 0 and want_blocked != segment_blocked(layout):
+            if not want_blocked:
+                continue
+            # Block the line with one more box across it, somewhere in its middle.
+            t = float(rng.uniform(0.35, 0.65))
+            hx, hy = rng.uniform(*spec.box_half_m, size=2)
+            box = Box(float(sx + t * (gx - sx)), float(sy + t * (gy - sy)), float(hx), float(hy))
+            if box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear):
+                continue
+            layout = Layout((*boxes, box), layout.start, layout.goal, "random")
         if has_free_path(layout, arena_half_m):
             return layout
     raise RuntimeError(f"no feasible random layout in {max_tries} tries; loosen the box counts or sizes")

@@ -36,6 +36,7 @@ def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
         max_episode_steps=cfg.max_episode_steps,
         start_noise_m=cfg.start_noise_m,
         start_noise_yaw_deg=cfg.start_noise_yaw_deg,
+        random_spec=cfg.random_spec(),
         **kwargs,
     )
 

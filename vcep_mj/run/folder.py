@@ -186,8 +186,9 @@ class RunFolder:
         return self.checkpoints / f"episode_{episode:06d}.pt", self.last_checkpoint
 
     def video_stem(self, episode: int, layout: str) -> Path:
+        """`videos/episode_N_<layout>` (a layout file by its file name's stem)."""
         self.videos.mkdir(parents=True, exist_ok=True)
-        return self.videos / f"episode_{episode:06d}_{layout}"
+        return self.videos / f"episode_{episode:06d}_{Path(layout).stem if '/' in layout or '.' in layout else layout}"
 
     def append_metrics(self, stats: EpisodeStats) -> None:
         append_csv_row(self.path / "metrics.csv", METRIC_FIELDS, stats.as_row())

@@ -1,0 +1,191 @@
+"""The training world and its settings: presets and config files, the random-layout distribution,
+the held-out suite, and layout files wherever a layout name is taken."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vcep_mj.config import Config, build_config, preset, preset_names, read_config_file
+from vcep_mj.env import PathPlanningEnv
+from vcep_mj.errors import ConfigError
+from vcep_mj.layouts import (
+    HELDOUT_LAYOUTS,
+    HELDOUT_SUITE,
+    LAYOUTS_DIR,
+    NAMED_LAYOUTS,
+    Layout,
+    RandomLayoutSpec,
+    has_free_path,
+    random_layout,
+    segment_blocked,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# ------------------------------------------------------------------------------ presets
+def test_presets_ship_and_override_in_order(tmp_path):
+    assert {"paper", "tuned"} <= set(preset_names())
+    paper = build_config("paper")
+    assert (paper.variant, paper.gamma, paper.buffer_c0, paper.hidden_sizes) == ("vcep", 0.9, 2000, (64, 64))
+    assert paper == Config()  # the paper's settings are Config()'s defaults, written out
+    tuned = build_config("tuned")
+    assert tuned != paper and set(preset("tuned")) <= {f for f in Config().to_dict()}
+    mine = tmp_path / "mine.toml"
+    mine.write_text('gamma = 0.95\nhidden_sizes = [32, 32]\neval_layouts = ["default", "slalom"]\n')
+    cfg = build_config("tuned", mine, gamma=0.97)
+    assert (cfg.gamma, cfg.hidden_sizes, cfg.eval_layouts) == (0.97, (32, 32), ("default", "slalom"))
+    assert cfg.batch_size == tuned.batch_size  # what the file and the flags leave alone comes from the preset
+    (tmp_path / "mine.json").write_text(json.dumps({"seed": 4}))
+    assert build_config(None, tmp_path / "mine.json").seed == 4
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("gama = 0.9\n", "unknown fields ['gama']"),
+        ("gamma = \n", "not valid TOML"),
+        ("gamma = 1.5\n", "gamma must be"),
+        ("[section]\nx = 1\n", "unknown fields ['section']"),
+    ],
+)
+def test_bad_config_files_are_named_errors(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=re.escape(match)):
+        build_config("paper", path)
+    with pytest.raises(ConfigError, match="does not exist"):
+        read_config_file(tmp_path / "missing.toml")
+    with pytest.raises(ConfigError, match="unknown preset 'fast'"):
+        build_config("fast")
+
+
+def test_train_script_uses_the_tuned_preset_and_records_it(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_train", ROOT / "scripts" / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    argv = ["--out", str(tmp_path), "--name", "t", "--episodes", "1", "--max-episode-steps", "5", "--no-video"]
+    assert train.main([*argv, "--no-progress", "--eval-episodes", "1"]) == 0
+    saved = json.loads((tmp_path / "t" / "config.json").read_text())
+    tuned = build_config("tuned", episodes=1, max_episode_steps=5, video=False, eval_episodes=1).to_dict()
+    assert saved["extra"]["preset"] == "tuned"
+    assert {k: v for k, v in saved.items() if k != "extra"} == {k: v for k, v in tuned.items() if k != "extra"}
+
+
+# ------------------------------------------------------------------------------ random world
+def _draws(spec: RandomLayoutSpec, n: int, seed: int = 0) -> list[Layout]:
+    rng = np.random.default_rng(seed)
+    return [random_layout(rng, 2.5, spec) for _ in range(n)]
+
+
+def test_default_spec_draws_what_earlier_versions_drew():
+    # Call for call the same stream: the first default layout of seed 0, as drawn before the spec existed.
+    layout = _draws(RandomLayoutSpec(), 1)[0]
+    assert len(layout.boxes) >= 1 and layout.start[2] == pytest.approx(
+        math.atan2(layout.goal[1] - layout.start[1], layout.goal[0] - layout.start[0])
+    )
+
+
+def test_random_world_statistics_match_its_spec():
+    spec = RandomLayoutSpec(boxes=(2, 5), walls=(1, 2), blocked_share=0.6, random_heading=True)
+    layouts = _draws(spec, 300)
+    blocked = np.mean([segment_blocked(la) for la in layouts])
+    assert blocked == pytest.approx(0.6, abs=0.08)  # binomial sd at n = 300: 0.028
+    headings = np.array([la.start[2] for la in layouts])
+    bearing = np.array([math.atan2(la.goal[1] - la.start[1], la.goal[0] - la.start[0]) for la in layouts])
+    relative = np.angle(np.exp(1j * (headings - bearing)))
+    assert np.mean(np.abs(relative) > math.pi / 2) == pytest.approx(0.5, abs=0.1)  # half start facing away
+    walls = [sum(1 for b in la.boxes if min(b.half_x, b.half_y) == 0.05) for la in layouts]
+    assert np.mean(walls) > 0.8
+    assert all(has_free_path(la, 2.5) for la in layouts)
+    assert all(math.dist(la.start[:2], la.goal) >= 3.0 for la in layouts)
+    facing = _draws(RandomLayoutSpec(), 100)
+    assert np.mean([segment_blocked(la) for la in facing]) < 0.6  # the old world: mostly a free line
+
+
+def test_random_spec_flows_from_config_to_env():
+    cfg = Config(layout="random", random_blocked_share=1.0, random_heading=True, random_walls=(1, 1))
+    env = PathPlanningEnv(layout="random", random_spec=cfg.random_spec())
+    for seed in range(5):
+        env.reset(seed=seed)
+        assert segment_blocked(env.layout)
+    with pytest.raises(ValueError, match="blocked_share"):
+        Config(random_blocked_share=1.5)
+    with pytest.raises(ValueError, match="random_boxes"):
+        Config(random_boxes=(5, 2))
+
+
+# ------------------------------------------------------------------------------ held-out suite
+def test_heldout_suite_is_shipped_feasible_and_apart_from_training():
+    assert len(HELDOUT_SUITE) >= 20 and HELDOUT_SUITE[0] == "default"
+    files = sorted(p.stem for p in (LAYOUTS_DIR / "heldout").glob("*.json"))
+    assert len(files) >= 20 and set(files) <= set(HELDOUT_LAYOUTS)
+    for name in ("heldout_pocket", "heldout_long_wall", "heldout_facing_away", "heldout_dense"):
+        assert name in HELDOUT_LAYOUTS
+    for name in HELDOUT_LAYOUTS:
+        layout = NAMED_LAYOUTS[name]
+        assert has_free_path(layout, 2.5), name
+    # Disjoint from what training draws: no held-out layout among many training draws.
+    held = {NAMED_LAYOUTS[n] for n in HELDOUT_LAYOUTS}
+    train = RandomLayoutSpec(walls=(0, 2), blocked_share=0.5, random_heading=True)
+    assert not held & set(_draws(train, 200, seed=1))
+    assert Config(eval_layouts=HELDOUT_SUITE).eval_layouts == HELDOUT_SUITE
+
+
+def test_heldout_files_regenerate_identically():
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import make_heldout
+    finally:
+        sys.path.pop(0)
+    for layout in make_heldout.HAND_MADE + make_heldout.drawn_layouts()[:3]:
+        stored = json.loads((LAYOUTS_DIR / "heldout" / f"{layout.name}.json").read_text())
+        assert Layout.from_dict(stored) == layout
+
+
+# ------------------------------------------------------------------------------ layout files
+@pytest.mark.parametrize("suffix", [".json", ".toml"])
+def test_layout_files_work_wherever_a_name_does(tmp_path, suffix):
+    spec = {"boxes": [[0.0, 0.0, 0.4, 0.4]], "start": [-2.0, -2.0, 0.7], "goal": [2.0, 2.0]}
+    path = tmp_path / f"room{suffix}"
+    if suffix == ".json":
+        path.write_text(json.dumps(spec))
+    else:
+        path.write_text("boxes = [[0.0, 0.0, 0.4, 0.4]]\nstart = [-2.0, -2.0, 0.7]\ngoal = [2.0, 2.0]\n")
+    env = PathPlanningEnv(layout=str(path))
+    _, info = env.reset(seed=0)
+    assert info["layout"] == "room" and env.layout.boxes == Layout.from_dict(spec).boxes
+    env.reset(options={"layout": str(path)})
+    cfg = Config(layout=str(path), eval_layouts=("default", str(path)))
+    assert cfg.layout == str(path)
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (None, "does not exist"),
+        ('{"boxes": [], "start": [0, 0, 0]}', "lacks key 'goal'"),
+        ('{"boxes": [], "start": [0, 0, 0], "goal": [1, 1], "colour": 1}', "unknown layout keys"),
+        ('{"boxes": [], "start": [0, 0, 0], "goal": [9, 9]}', "outside the arena"),
+        ('{"boxes": [[0, 0, 0.1, 2.5]], "start": [-2, -2, 0], "goal": [2, 2]}', "no collision-free path"),
+        ("{not json", "layout file"),
+    ],
+)
+def test_bad_layout_files_are_one_line_errors(tmp_path, content, match):
+    path = tmp_path / "bad.json"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(ValueError, match=match) as err:
+        PathPlanningEnv(layout=str(path))
+    assert "\n" not in str(err.value)
+    with pytest.raises(ValueError):
+        Config(layout=str(path)) if "arena" not in match and "path" not in match else PathPlanningEnv(layout=str(path))

@@ -1,0 +1,141 @@
+"""A hyperparameter sweep: configurations (overrides of one base `Config`) x seeds, each seed of a
+configuration trained as one stacked `DDPG` (lockstep), evaluated every `eval_every` episodes.
+
+Finished configurations are kept as `<out>/jobs/<name>.json` (atomic), so a stopped sweep loses
+none of them and a rerun does only what is missing (same definition); `summarise` turns the jobs
+into a table. Tuning is done on training layouts only: held-out layouts are for measuring.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vcep_mj.fileio import atomic_write_json, atomic_write_text
+
+
+@dataclasses.dataclass
+class SweepJob:
+    """One configuration: `overrides` of `Config()` (the base plus `varied`), for each of `seeds`."""
+
+    name: str
+    overrides: dict
+    seeds: list[int]
+    varied: dict = dataclasses.field(default_factory=dict)  # what differs from the sweep's base
+
+
+def run_sweep_job(job: dict, out: str) -> dict:
+    """Train the seeds of one configuration in lockstep; the success curve of each seed."""
+    import torch
+
+    from vcep_mj.config import Config
+    from vcep_mj.ddpg import DDPG
+    from vcep_mj.training import evaluate, make_env, train_episodes
+
+    torch.set_num_threads(1)
+    cfgs = [Config.from_dict({**job["overrides"], "seed": s}) for s in job["seeds"]]
+    envs = [make_env(c) for c in cfgs]
+    eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
+    agent = DDPG(envs[0].observation_space.shape[0], envs[0].action_space.shape[0], cfgs)
+    curves: list[dict[str, list]] = [{"episode": [], "success": [], "return": []} for _ in cfgs]
+    evals: list[list] = [[] for _ in cfgs]
+    t0 = time.perf_counter()
+
+    def on_episode(k: int, s) -> None:
+        c = cfgs[k]
+        curves[k]["episode"].append(s.episode)
+        curves[k]["success"].append(int(s.success))
+        curves[k]["return"].append(s.episode_return)
+        if s.episode % c.eval_every == 0 or s.episode == c.episodes:
+            policy = agent.policy(k)
+            row = {"episode": s.episode}
+            for layout, env in eval_envs.items():
+                row[layout] = evaluate(env, policy, c.eval_episodes, c.seed)["success_rate"]
+            evals[k].append(row)
+
+    train_episodes(envs, agent, 1, cfgs[0].episodes, on_episode)
+    result = {"job": job, "evals": evals, "train": curves, "wall_s": time.perf_counter() - t0}
+    path = Path(out) / "jobs" / f"{job['name']}.json"
+    atomic_write_json(path, result, indent=None)
+    return result
+
+
+def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> dict[str, dict]:
+    """Run the jobs not already done (`spawn` workers); results by name."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    (out / "jobs").mkdir(parents=True, exist_ok=True)
+    done: dict[str, dict] = {}
+    todo = []
+    for job in jobs:
+        path = out / "jobs" / f"{job.name}.json"
+        try:
+            result = json.loads(path.read_text()) if path.exists() else None
+        except ValueError:
+            result = None
+        if result is not None and result["job"] == dataclasses.asdict(job):
+            done[job.name] = result
+        else:
+            todo.append(job)
+    log(f"{len(done)} configurations done, {len(todo)} to run")
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run_sweep_job, dataclasses.asdict(j), str(out)): j.name for j in todo}
+        for future in as_completed(futures):
+            name = futures[future]
+            done[name] = future.result()
+            log(f"{name}: {done[name]['wall_s']:.0f} s")
+    return done
+
+
+def seed_scores(result: dict, layout: str = "default", last: int = 3) -> list[dict]:
+    """Per seed: final success (mean of the last `last` evaluations), area under the success curve
+    (mean over all evaluations), the first episode at >= 0.95, and whether it fell below 0.80 after."""
+    out = []
+    for evals in result["evals"]:
+        episodes = [e["episode"] for e in evals]
+        success = [e[layout] for e in evals]
+        first = next((ep for ep, s in zip(episodes, success, strict=True) if s >= 0.95), None)
+        after = [s for ep, s in zip(episodes, success, strict=True) if first is not None and ep > first]
+        out.append(
+            {
+                "final": float(np.mean(success[-last:])),
+                "auc": float(np.mean(success)),
+                "first_095": first,
+                "held": first is not None and min(after, default=1.0) >= 0.80,
+            }
+        )
+    return out
+
+
+def summarise(results: dict[str, dict], order: list[str], layout: str = "default") -> list[str]:
+    """A Markdown table: one row per configuration, means over seeds and each seed's final success."""
+    lines = [
+        "| configuration | overrides | seeds | final success | AUC | first >= 0.95 (episode) | held >= 0.80 after | "
+        "final per seed | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in order:
+        if name not in results:
+            continue
+        r = results[name]
+        scores = seed_scores(r, layout)
+        firsts = [s["first_095"] for s in scores if s["first_095"] is not None]
+        first = f"{np.median(firsts):.0f} ({len(firsts)}/{len(scores)} seeds)" if firsts else "never"
+        overrides = ", ".join(f"{k}={v}" for k, v in r["job"].get("varied", {}).items())
+        per_seed = " ".join(f"{s['final']:.2f}" for s in scores)
+        lines.append(
+            f"| {name} | {overrides or '(base)'} | {len(scores)} | {np.mean([s['final'] for s in scores]):.2f} | "
+            f"{np.mean([s['auc'] for s in scores]):.2f} | {first} | "
+            f"{sum(s['held'] for s in scores)}/{len(firsts) if firsts else 0} | "
+            f"{per_seed} | {r['wall_s']:.0f} |"
+        )
+    return lines
+
+
+def write_table(path: Path, header: list[str], lines: list[str]) -> None:
+    atomic_write_text(path, "\n".join([*header, *lines]) + "\n")
