@@ -210,3 +210,19 @@ def test_without_the_private_torch_apis_the_reference_path_is_used(monkeypatch):
     assert agent.autograd
     agent.update(_batch())
     assert np.isfinite(agent.last_losses["critic_loss"])
+
+
+def test_gradient_clipping_bounds_each_agents_step():
+    from vcep_mj.ddpg import clip_rows_
+
+    grad = torch.tensor([[3.0, 4.0], [0.3, 0.4]])
+    clip_rows_(grad, 1.0)
+    torch.testing.assert_close(torch.linalg.vector_norm(grad, dim=1), torch.tensor([1.0, 0.5]))
+    # Clipped and unclipped agents differ after one update on the same batch; the clipped critic
+    # moves less.
+    free, clipped = DDPG(6, 1, Config(seed=0)), DDPG(6, 1, Config(seed=0, max_grad_norm=1e-3))
+    before = free.critic.flat.clone()
+    batch = _batch()
+    free.update(batch)
+    clipped.update(batch)
+    assert (clipped.critic.flat - before).abs().sum() < (free.critic.flat - before).abs().sum()

@@ -86,3 +86,20 @@ def test_wall_table_has_one_row_per_group_longest_first():
     lines = wall_table(groups)
     assert lines[-2] == "| b_seed0 | 100 | 5 | 80 |"
     assert lines[-1] == "| a_seed0 ... a_seed1 (2 seeds) | 100 | 30 | 50 |"
+
+
+def test_sweep_scores_first_success_and_holding():
+    from vcep_mj.study.sweep import seed_scores, summarise
+
+    evals = [
+        [{"episode": e, "default": s} for e, s in zip((50, 100, 150, 200), (0.2, 1.0, 0.9, 0.85), strict=True)],
+        [{"episode": e, "default": s} for e, s in zip((50, 100, 150, 200), (0.0, 0.96, 0.5, 1.0), strict=True)],
+        [{"episode": e, "default": s} for e, s in zip((50, 100, 150, 200), (0.0, 0.1, 0.2, 0.3), strict=True)],
+    ]
+    result = {"job": {"name": "x", "varied": {"gamma": 0.99}}, "evals": evals, "wall_s": 12.0}
+    scores = seed_scores(result, last=2)
+    assert [s["first_095"] for s in scores] == [100, 100, None]
+    assert [s["held"] for s in scores] == [True, False, False]
+    assert scores[0]["final"] == np.mean([0.9, 0.85]) and scores[2]["auc"] == np.mean([0.0, 0.1, 0.2, 0.3])
+    row = summarise({"x": result}, ["x"])[-1]
+    assert row.startswith("| x | gamma=0.99 | 3 |") and "100 (2/3 seeds)" in row and "| 1/2 |" in row

@@ -54,8 +54,9 @@ def _rows(stats: list) -> list[tuple]:
     return [(s.episode, s.steps, s.episode_return, s.collisions, s.capacity, s.critic_loss) for s in stats]
 
 
-def test_agents_in_lockstep_equal_agents_alone_bit_for_bit():
-    cfgs = [Config(variant="vcep", seed=s, **SHORT) for s in (0, 1, 2)]
+@pytest.mark.parametrize("clip", [None, 0.5])
+def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(clip):
+    cfgs = [Config(variant="vcep", seed=s, max_grad_norm=clip, **SHORT) for s in (0, 1, 2)]
     together, stats = _together(cfgs, 5)
     for k, cfg in enumerate(cfgs):
         agent, alone = _alone(cfg, 5)

@@ -103,6 +103,8 @@ class Config:
     """Env steps of uniform-random actions before learning starts."""
     gradient_steps: int = 1
     """Gradient steps per env step once learning has started."""
+    max_grad_norm: float | None = None
+    """Clip each agent's critic and actor gradient to this L2 norm (a stabiliser; None: off, as in the paper)."""
     autograd: bool = False
     """Compute updates with PyTorch autograd (the reference path: any new layer works at once) instead of
     the hand-written backward pass (the fast path, used when this torch has its private APIs)."""
@@ -189,6 +191,8 @@ class Config:
             _integer(self, name, 0, MAX_COUNT)
         _integer(self, "torch_threads", 0, 1024)
         _integer(self, "seed", 0, 2**63 - 1)
+        if self.max_grad_norm is not None:
+            _real(self, "max_grad_norm", 0.0, math.inf)
         for name in ("capacity_ceiling", "other_switch_episode"):
             if getattr(self, name) is not None:
                 _integer(self, name, 1, MAX_COUNT, "None or ")

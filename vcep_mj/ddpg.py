@@ -54,7 +54,17 @@ class Networks:
             getattr(self, f.name).assign_rows(index, getattr(part, f.name))
 
 
-def ddpg_update(nets: Networks, batch: Batch, gamma: float, tau: float) -> tuple[torch.Tensor, torch.Tensor]:
+def clip_rows_(grad: torch.Tensor, max_norm: float | None) -> torch.Tensor:
+    """Scale each agent's gradient row down to L2 norm `max_norm` at most (None: unchanged), in place."""
+    if max_norm is not None:
+        norms = torch.linalg.vector_norm(grad, dim=1, keepdim=True)
+        grad.mul_((max_norm / (norms + 1e-6)).clamp_(max=1.0))
+    return grad
+
+
+def ddpg_update(
+    nets: Networks, batch: Batch, gamma: float, tau: float, max_grad_norm: float | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns the TD errors
     `(K, B, 1)` and Q(s, mu(s)) `(K, B, 1)` (`losses` turns them into per-agent losses).
 
@@ -72,7 +82,7 @@ def ddpg_update(nets: Networks, batch: Batch, gamma: float, tau: float) -> tuple
         td = q - y
         critic_grad, _ = critic.backward(acts, (2.0 / n) * td)
         assert critic_grad is not None
-        nets.critic_opt.step(critic.flat, critic_grad)
+        nets.critic_opt.step(critic.flat, clip_rows_(critic_grad, max_grad_norm))
 
         action, actor_acts = actor.forward(batch.obs)
         q_pi, critic_acts = critic.forward(torch.cat([batch.obs, action], dim=2))
@@ -82,7 +92,7 @@ def ddpg_update(nets: Networks, batch: Batch, gamma: float, tau: float) -> tuple
         assert grad_in is not None
         actor_grad, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
         assert actor_grad is not None
-        nets.actor_opt.step(actor.flat, actor_grad)
+        nets.actor_opt.step(actor.flat, clip_rows_(actor_grad, max_grad_norm))
 
         critic_target.soft_update_from(critic, tau)
         actor_target.soft_update_from(actor, tau)
@@ -90,7 +100,12 @@ def ddpg_update(nets: Networks, batch: Batch, gamma: float, tau: float) -> tuple
 
 
 def ddpg_update_autograd(
-    nets: Networks, batch: Batch, gamma: float, tau: float, fused_adam: bool = FAST_PATH_AVAILABLE
+    nets: Networks,
+    batch: Batch,
+    gamma: float,
+    tau: float,
+    max_grad_norm: float | None = None,
+    fused_adam: bool = FAST_PATH_AVAILABLE,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """`ddpg_update` on the reference path: the same losses, differentiated by PyTorch's autograd
     through `StackedMLP.apply`. Agents are independent, so the gradient of the sum of their losses
@@ -104,12 +119,12 @@ def ddpg_update_autograd(
     td = q - y
     (grad,) = torch.autograd.grad((td * td).mean(dim=(1, 2)).sum(), critic_flat)
     with torch.no_grad():
-        nets.critic_opt.step(critic.flat, grad, fused=fused_adam)
+        nets.critic_opt.step(critic.flat, clip_rows_(grad, max_grad_norm), fused=fused_adam)
     actor_flat = actor.flat.detach().requires_grad_()
     q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, actor.apply(actor_flat, batch.obs)], dim=2))
     (grad,) = torch.autograd.grad(-q_pi.mean(dim=(1, 2)).sum(), actor_flat)
     with torch.no_grad():
-        nets.actor_opt.step(actor.flat, grad, fused=fused_adam)
+        nets.actor_opt.step(actor.flat, clip_rows_(grad, max_grad_norm), fused=fused_adam)
         critic_target.soft_update_from(critic, tau)
         actor_target.soft_update_from(actor, tau)
     return td.detach(), q_pi.detach()
@@ -233,7 +248,7 @@ class DDPG:
     batch sizes, noise and budgets may differ.
     """
 
-    SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd")
+    SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd", "max_grad_norm")
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
         cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)
@@ -394,7 +409,7 @@ class DDPG:
     def _apply_update(self, nets: Networks, batch: Batch, members: list[Member]) -> None:
         cfg = members[0].cfg
         step = ddpg_update_autograd if self.autograd else ddpg_update
-        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau)
+        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm)
         for i, m in enumerate(members):
             m.last_update = (td, q_pi, i)
             m.updates += 1

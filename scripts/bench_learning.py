@@ -1,0 +1,170 @@
+"""The learning benchmark (a benchmark, not a test): does the default agent learn, stay learned,
+and generalise? Seeds in lockstep, results kept in `<out>/jobs/`, report in docs/LEARNING.md.
+
+    python scripts/bench_learning.py                 # both goals, 5 seeds
+    python scripts/bench_learning.py --goal stable   # or: generalise
+    python scripts/bench_learning.py --quick         # 2 seeds, short: a smoke run
+
+Goals (issue 11), with the `tuned` preset and no other setting:
+- stable: on `default`, 1000 episodes, evaluation every 50 (20 deterministic episodes); once a seed
+  first reaches success >= 0.95 it must not fall below 0.80 later; and at episode 200 (what
+  `make train` runs) success >= 0.95 in at least 4 of 5 seeds.
+- generalise: trained on `random` layouts only, 2000 episodes, then evaluated on the held-out suite
+  (`vcep_mj.layouts.HELDOUT_SUITE`, 20 episodes each): success >= 0.90 on the suite and on
+  `default` in at least 4 of 5 seeds, and above the scripted baseline on the same episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vcep_mj.cli import ArgumentParser
+from vcep_mj.config import build_config
+from vcep_mj.fileio import atomic_write_text
+from vcep_mj.layouts import HELDOUT_SUITE
+from vcep_mj.study.sweep import SweepJob, run_sweep
+
+
+def baseline(layouts: tuple[str, ...], episodes: int, seeds: list[int]) -> dict[str, float]:
+    """The scripted rules' success per layout, on the evaluation episodes of each seed."""
+    from vcep_mj.baseline import ScriptedPolicy
+    from vcep_mj.training import evaluate, make_env
+
+    cfg = build_config("tuned")
+    out = {}
+    for layout in layouts:
+        env = make_env(cfg, layout=layout)
+        rates = []
+        for seed in seeds:
+            policy = ScriptedPolicy()
+            rates.append(evaluate(env, policy, episodes, seed, reset_policy=policy.reset)["success_rate"])
+        out[layout] = float(np.mean(rates))
+    return out
+
+
+def stable_section(result: dict, base: dict[str, float], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = ["## Stable learning on `default`", ""]
+    lines += [
+        "| seed | first >= 0.95 (episode) | lowest after it | held >= 0.80 | success at 200 | at 1000 |",
+        "|---|---|---|---|---|---|",
+    ]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    held, at200 = 0, []
+    for k, evals in enumerate(result["evals"]):
+        eps = [e["episode"] for e in evals]
+        s = [e["default"] for e in evals]
+        first = next((ep for ep, v in zip(eps, s, strict=True) if v >= 0.95), None)
+        after = [v for ep, v in zip(eps, s, strict=True) if first is not None and ep > first]
+        low = min(after, default=float("nan"))
+        ok = first is not None and min(after, default=1.0) >= 0.80
+        held += ok
+        s200 = dict(zip(eps, s, strict=True)).get(200, float("nan"))
+        at200.append(s200)
+        seed = result["job"]["seeds"][k]
+        lines.append(
+            f"| {seed} | {first or 'never'} | {low:.2f} | {'yes' if ok else 'no'} | {s200:.2f} | {s[-1]:.2f} |"
+        )
+        ax.plot(eps, s, marker=".", label=f"seed {seed}")
+    ax.axhline(base["default"], color="k", ls="--", lw=1, label="scripted baseline")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("success (20 deterministic episodes)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(out / "learning_stable.png", dpi=100)
+    plt.close(fig)
+    n = len(result["evals"])
+    lines += [
+        "",
+        f"Goal: every seed holds >= 0.80 after first reaching 0.95: **{held} of {n}**. "
+        f"At episode 200 (`make train`), success >= 0.95 in **{sum(v >= 0.95 for v in at200)} of {n}** seeds "
+        f"(goal: 4 of 5). Scripted baseline on the same episodes: {base['default']:.2f}.",
+        "",
+        "![success over training per seed](learning_figures/learning_stable.png)",
+        "",
+    ]
+    return lines
+
+
+def generalise_section(result: dict, base: dict[str, float]) -> list[str]:
+    final = [ev[-1] for ev in result["evals"]]
+    layouts = [lay for lay in HELDOUT_SUITE if lay in final[0]]
+    seeds = result["job"]["seeds"]
+    lines = ["## Generalisation: trained on `random`, evaluated on the held-out suite", ""]
+    lines += ["| layout | " + " | ".join(f"seed {s}" for s in seeds) + " | scripted baseline |"]
+    lines += ["|---|" + "---|" * (len(seeds) + 1)]
+    for lay in layouts:
+        lines.append(f"| {lay} | " + " | ".join(f"{f[lay]:.2f}" for f in final) + f" | {base[lay]:.2f} |")
+    suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
+    b_suite = float(np.mean([base[lay] for lay in layouts]))
+    lines.append("| **suite mean** | " + " | ".join(f"**{v:.2f}**" for v in suite) + f" | **{b_suite:.2f}** |")
+    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > b_suite for v, f in zip(suite, final, strict=True))
+    lines += [
+        "",
+        f"Goal (suite and `default` >= 0.90, above the baseline): **{ok} of {len(seeds)}** seeds (goal: 4 of 5).",
+        "",
+    ]
+    return lines
+
+
+def main() -> int:
+    p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--goal", choices=["stable", "generalise", "both"], default="both")
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--quick", action="store_true", help="2 seeds, 100 / 200 episodes")
+    p.add_argument("--out", type=Path, default=Path("studies/learning"))
+    p.add_argument("--report", type=Path, default=Path("docs/LEARNING.md"))
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = p.parse_args()
+    seeds = list(range(2 if args.quick else args.seeds))
+    tuned = build_config("tuned").to_dict()
+    jobs = []
+    if args.goal in ("stable", "both"):
+        over = {
+            "episodes": 100 if args.quick else 1000,
+            "eval_every": 50,
+            "eval_episodes": 20,
+            "eval_layouts": ["default"],
+        }
+        jobs.append(SweepJob("stable", {**tuned, **over, "video": False}, seeds, over))
+    if args.goal in ("generalise", "both"):
+        episodes = 200 if args.quick else 2000
+        over = {"layout": "random", "episodes": episodes, "eval_every": episodes, "eval_episodes": 20}
+        over["eval_layouts"] = list(HELDOUT_SUITE)
+        jobs.append(SweepJob("generalise", {**tuned, **over, "video": False}, seeds, over))
+    t0 = time.perf_counter()
+    results = run_sweep(jobs, args.out, workers=args.workers)
+    fig_dir = args.report.parent / "learning_figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    command = "python scripts/bench_learning.py " + " ".join(sys.argv[1:])
+    lines = [
+        "# Does the default agent learn, stay learned, and generalise?",
+        "",
+        f"Generated by `{command.strip()}` on {platform.machine()}, {os.cpu_count()} cores "
+        f"({(time.perf_counter() - t0) / 60:.1f} min this invocation; jobs kept in `{args.out}/jobs`). "
+        "The `tuned` preset, no other setting; every seed run is reported.",
+        "",
+    ]
+    if "stable" in results:
+        lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
+    if "generalise" in results:
+        lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds))
+    atomic_write_text(args.report, "\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
