@@ -20,6 +20,7 @@ from vcep_mj.cli import ArgumentParser, fail
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.fileio import atomic_write_json
+from vcep_mj.layouts import layout_label
 from vcep_mj.recording import EpisodeRecorder, gl_available
 from vcep_mj.training import episode_seed, make_env, run_episode, summarize
 
@@ -35,7 +36,7 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool) -> dict
         reset()
         recorder = None
         if i == args.record_episode:
-            recorder = EpisodeRecorder(out / f"{name}_{args.layout}_episode{i}", video=video, mcap=True)
+            recorder = EpisodeRecorder(out / f"{name}_{layout_label(args.layout)}_episode{i}", video=video, mcap=True)
         seed = episode_seed(args.seed, i, stream=1)
         if recorder is None:
             rows.append(run_episode(env, act, seed, spl=True))
@@ -99,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     if agent is None or not args.no_baseline:
         policy = ScriptedPolicy()
         summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video))
-    atomic_write_json(out / f"summary_{args.layout}.json", summaries)
-    print(f"wrote {out / f'summary_{args.layout}.json'}")
+    path = out / f"summary_{layout_label(args.layout)}.json"
+    atomic_write_json(path, summaries)
+    print(f"wrote {path}")
     return 0
 
 

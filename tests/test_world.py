@@ -189,3 +189,28 @@ def test_bad_layout_files_are_one_line_errors(tmp_path, content, match):
     assert "\n" not in str(err.value)
     with pytest.raises(ValueError):
         Config(layout=str(path)) if "arena" not in match and "path" not in match else PathPlanningEnv(layout=str(path))
+
+
+def test_evaluate_script_takes_a_layout_file(tmp_path, capsys):
+    import importlib.util
+
+    path = tmp_path / "room.json"
+    path.write_text(json.dumps({"boxes": [[0.0, 0.0, 0.4, 0.4]], "start": [-2.0, -2.0, 0.7], "goal": [2.0, 2.0]}))
+    spec = importlib.util.spec_from_file_location("_evaluate", ROOT / "scripts" / "evaluate.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    argv = [
+        "--baseline",
+        "--layout",
+        str(path),
+        "--episodes",
+        "2",
+        "--record-episode",
+        "-1",
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert script.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "baseline on " in out and "success " in out
+    assert (tmp_path / "o" / "summary_room.json").is_file()

@@ -184,6 +184,11 @@ def is_layout_file(name: str) -> bool:
     return isinstance(name, str) and name.endswith(LAYOUT_FILE_SUFFIXES)
 
 
+def layout_label(name: str) -> str:
+    """A layout name fit for file names: a layout file by its stem, a name as it is."""
+    return Path(name).stem if is_layout_file(name) else name
+
+
 def resolve_layout_name(name: str) -> str:
     """`name` if it is a layout name or a readable layout file, else ValueError saying what is allowed."""
     if is_layout_file(name):

@@ -32,6 +32,7 @@ from vcep_mj.fileio import (
     remove_temp_files,
     temp_path,
 )
+from vcep_mj.layouts import layout_label
 from vcep_mj.recording import clean_partials
 from vcep_mj.training import EpisodeStats
 
@@ -188,7 +189,7 @@ class RunFolder:
     def video_stem(self, episode: int, layout: str) -> Path:
         """`videos/episode_N_<layout>` (a layout file by its file name's stem)."""
         self.videos.mkdir(parents=True, exist_ok=True)
-        return self.videos / f"episode_{episode:06d}_{Path(layout).stem if '/' in layout or '.' in layout else layout}"
+        return self.videos / f"episode_{episode:06d}_{layout_label(layout)}"
 
     def append_metrics(self, stats: EpisodeStats) -> None:
         append_csv_row(self.path / "metrics.csv", METRIC_FIELDS, stats.as_row())
