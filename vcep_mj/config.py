@@ -19,7 +19,15 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     from tomli import loads as _toml_loads
 
-from vcep_mj.buffer import PAPER_C0, PAPER_CAPACITY_GAMMA, LearningCurveCapacity, TwoPhaseCapacity, check_variant
+from vcep_mj.buffer import (
+    PAPER_C0,
+    PAPER_CAPACITY_GAMMA,
+    CapacitySchedule,
+    LearningCurveCapacity,
+    TwoPhaseCapacity,
+    check_variant,
+    make_schedule,
+)
 from vcep_mj.env import check_collision_mode
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
@@ -247,11 +255,9 @@ class Config:
             random_heading=self.random_heading,
         )
 
-    def _check_batch_fits_capacity(self) -> None:
-        """A batch larger than every capacity the schedule reaches would never be sampled: no learning."""
-        from vcep_mj.buffer import make_schedule
-
-        schedule = make_schedule(
+    def schedule(self) -> CapacitySchedule:
+        """The replay-capacity schedule of these settings (`vcep_mj.buffer.make_schedule`)."""
+        return make_schedule(
             self.variant,
             episodes=self.episodes,
             c0=self.buffer_c0,
@@ -262,6 +268,10 @@ class Config:
             capacity_factor=self.other_capacity_factor,
             batch_factor=self.other_batch_factor,
         )
+
+    def _check_batch_fits_capacity(self) -> None:
+        """A batch larger than every capacity the schedule reaches would never be sampled: no learning."""
+        schedule = self.schedule()
         # Every schedule's capacity (and batch) is largest at the last episode: check there.
         last = self.episodes
         batch, capacity = schedule.batch_size_at(last, self.batch_size), schedule.capacity_at(last)

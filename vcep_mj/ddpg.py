@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from vcep_mj import checkpoint
-from vcep_mj.buffer import Batch, ReplayBuffer, make_schedule
+from vcep_mj.buffer import Batch, ReplayBuffer
 from vcep_mj.config import Config
 from vcep_mj.errors import ConfigError
 from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP
@@ -142,17 +142,7 @@ class Member:
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config) -> None:
         self.cfg, self.action_dim = cfg, int(action_dim)
-        self.schedule = make_schedule(
-            cfg.variant,
-            episodes=cfg.episodes,
-            c0=cfg.buffer_c0,
-            gamma=cfg.capacity_gamma,
-            k=cfg.capacity_k,
-            ceiling=cfg.capacity_ceiling,
-            switch_episode=cfg.other_switch_episode,
-            capacity_factor=cfg.other_capacity_factor,
-            batch_factor=cfg.other_batch_factor,
-        )
+        self.schedule = cfg.schedule()
         seeds = np.random.SeedSequence(cfg.seed).spawn(2)
         self.buffer = ReplayBuffer(obs_dim, action_dim, self.schedule.capacity_at(1), np.random.default_rng(seeds[0]))
         self.rng = np.random.default_rng(seeds[1])  # exploration noise and warm-up actions
