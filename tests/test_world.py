@@ -30,6 +30,16 @@ from vcep_mj.layouts import (
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _script(name: str):
+    """scripts/<name>.py as a module, to call its main() in this process."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"_script_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 # ------------------------------------------------------------------------------ presets
 def test_presets_ship_and_override_in_order(tmp_path):
     assert {"paper", "tuned"} <= set(preset_names())
@@ -68,11 +78,7 @@ def test_bad_config_files_are_named_errors(tmp_path, text, match):
 
 
 def test_train_script_uses_the_tuned_preset_and_records_it(tmp_path, capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("_train", ROOT / "scripts" / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
+    train = _script("train")
     argv = ["--out", str(tmp_path), "--name", "t", "--episodes", "1", "--max-episode-steps", "5", "--no-video"]
     assert train.main([*argv, "--no-progress", "--eval-episodes", "1"]) == 0
     saved = json.loads((tmp_path / "t" / "config.json").read_text())
@@ -192,13 +198,9 @@ def test_bad_layout_files_are_one_line_errors(tmp_path, content, match):
 
 
 def test_evaluate_script_takes_a_layout_file(tmp_path, capsys):
-    import importlib.util
-
     path = tmp_path / "room.json"
     path.write_text(json.dumps({"boxes": [[0.0, 0.0, 0.4, 0.4]], "start": [-2.0, -2.0, 0.7], "goal": [2.0, 2.0]}))
-    spec = importlib.util.spec_from_file_location("_evaluate", ROOT / "scripts" / "evaluate.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _script("evaluate")
     argv = [
         "--baseline",
         "--layout",

@@ -255,6 +255,10 @@ class Config:
             random_heading=self.random_heading,
         )
 
+    def evaluates_at(self, episode: int) -> bool:
+        """Whether training evaluates after `episode`: every `eval_every` episodes and at the last."""
+        return episode == self.episodes or bool(self.eval_every and episode % self.eval_every == 0)
+
     def schedule(self) -> CapacitySchedule:
         """The replay-capacity schedule of these settings (`vcep_mj.buffer.make_schedule`)."""
         return make_schedule(

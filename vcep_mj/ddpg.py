@@ -321,14 +321,6 @@ class DDPG:
         single = obs.ndim == 1
         if single and len(agents) != 1:
             raise ValueError(f"one observation of shape {obs.shape} for {len(agents)} agents")
-        if len(agents) == 1:  # one agent (K = 1, or agent k's policy): the same, with less Python
-            m, x = self.members[agents[0]], obs.reshape(1, 1, self.obs_dim)
-            if explore and m.warming_up:
-                a = m.random_action()
-            else:
-                p = self.nets.actor.forward_numpy(x, None if len(self.members) == 1 else agents[0])[0, 0]
-                a = m.add_noise(p) if explore else p.astype(np.float32)
-            return a if single else a[None]
         members = [self.members[k] for k in agents]
         out = np.empty((len(agents), self.action_dim), dtype=np.float32)
         if explore and all(m.warming_up for m in members):
@@ -421,11 +413,19 @@ class DDPG:
     def load(cls, path: str | Path, obs_dim: int | None = None, action_dim: int | None = None) -> tuple[DDPG, dict]:
         """A K = 1 learner from a checkpoint (loaded with `weights_only=True`); returns (agent, state)."""
         state = checkpoint.read_file(path)
+        return cls.from_state(state, obs_dim, action_dim, path), state
+
+    @classmethod
+    def from_state(
+        cls, state: dict, obs_dim: int | None = None, action_dim: int | None = None, path: str | Path | None = None
+    ) -> DDPG:
+        """A K = 1 learner from a checkpoint's state (as `checkpoint.read_file` returns it)."""
         checkpoint.check(state, obs_dim, action_dim, path)
         try:
             cfg = Config.from_dict(state["config"])
             agent = cls(int(state["obs_dim"]), int(state["action_dim"]), cfg)
         except (KeyError, TypeError, ValueError) as err:
-            raise checkpoint.CheckpointError(f"checkpoint {str(path)!r} has an unusable config: {err}") from None
+            where = f"checkpoint {str(path)!r}" if path is not None else "checkpoint"
+            raise checkpoint.CheckpointError(f"{where} has an unusable config: {err}") from None
         agent.load_state_dict(state)
-        return agent, state
+        return agent

@@ -104,14 +104,6 @@ def csv_lines_upto(path: str | Path, last_episode: int) -> list[str]:
     return keep
 
 
-def truncate_csv(path: str | Path, last_episode: int) -> None:
-    """Rewrite `path` (atomically, only if that changes it) as `csv_lines_upto` keeps it."""
-    path = Path(path)
-    keep = csv_lines_upto(path, last_episode)
-    if path.exists() and keep and "".join(keep).encode() != path.read_bytes():
-        atomic_write_text(path, "".join(keep))
-
-
 def remove_temp_files(folders: Iterable[str | Path]) -> list[Path]:
     """Delete the temp files that killed atomic writes left in `folders` (not recursive)."""
     removed = []

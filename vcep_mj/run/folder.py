@@ -104,11 +104,11 @@ class RunFolder:
         problems = []
         for path in [self.last_checkpoint, *kept]:
             try:
-                read_file(path)  # unreadable (cut by a kill, corrupt): try the next one
+                state = read_file(path)  # unreadable (cut by a kill, corrupt): try the next one
             except CheckpointError as err:
                 problems.append(str(err))
                 continue
-            agent, _ = DDPG.load(path, obs_dim, action_dim)  # readable but foreign: an error, no fallback
+            agent = DDPG.from_state(state, obs_dim, action_dim, path)  # readable but foreign: an error
             if problems:
                 log(f"note: {problems[0]}; resuming from {path.name} (episode {agent.episode}) instead")
             return agent, path
@@ -130,7 +130,7 @@ class RunFolder:
         episodes = [int(r["episode"]) for r in rows]
         if episodes != list(range(1, episode + 1)):
             self._damaged(metrics, episode, f"it has rows for {_spans(episodes)}, not 1-{episode}")
-        due = [e for e in range(1, episode + 1) if e == cfg.episodes or (cfg.eval_every and e % cfg.eval_every == 0)]
+        due = [e for e in range(1, episode + 1) if cfg.evaluates_at(e)]
         rows = self._parse(evals, eval_lines, EVAL_FIELDS, required=bool(due and due[0] < episode))
         have = [(int(r["episode"]), r["layout"]) for r in rows]
         want = [(e, layout) for e in due for layout in cfg.eval_layouts]

@@ -91,7 +91,6 @@ class Run:
         """Continue a run from its newest readable checkpoint (see the module docstring)."""
         folder = RunFolder(run_dir)
         cfg = folder.read_config()
-        folder.check_writable()
         torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)
         try:
@@ -151,7 +150,7 @@ class Run:
             )
             tb.add_scalar("speed/env_steps_per_s", sps, episode)
             last = episode == cfg.episodes
-            if last or (cfg.eval_every and episode % cfg.eval_every == 0):
+            if cfg.evaluates_at(episode):
                 last_eval = self._evaluate(episode, tb)
             if last or (cfg.checkpoint_every and episode % cfg.checkpoint_every == 0) or self.stop_signal:
                 self._checkpoint(episode)

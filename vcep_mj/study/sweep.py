@@ -50,7 +50,7 @@ def run_sweep_job(job: dict, out: str) -> dict:
         curves[k]["episode"].append(s.episode)
         curves[k]["success"].append(int(s.success))
         curves[k]["return"].append(s.episode_return)
-        if s.episode % c.eval_every == 0 or s.episode == c.episodes:
+        if c.evaluates_at(s.episode):
             policy = agent.policy(k)
             row = {"episode": s.episode}
             for layout, env in eval_envs.items():
