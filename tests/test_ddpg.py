@@ -133,6 +133,9 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ({"variant": "fancy"}, "variant"),
         ({"tau": 0.0}, "tau"),
         ({"hidden_sizes": ()}, "hidden_sizes"),
+        ({"target_noise": -0.1}, "target_noise must be a finite number in \\[0.0"),
+        ({"target_noise_clip": 0.0}, "target_noise_clip"),
+        ({"policy_delay": 0}, "policy_delay must be an integer in \\[1, 1000\\], got 0"),
     ],
 )
 def test_bad_config_is_rejected(kwargs, match):
@@ -177,11 +180,52 @@ def test_ddpg_solves_a_small_1d_control_task():
         assert abs(obs[0]) < 0.1, x0
 
 
-def test_autograd_reference_path_matches_the_fast_path():
+def test_policy_delay_steps_actor_and_targets_every_nth_update():
+    agent = DDPG(6, 1, Config(seed=0, policy_delay=3))
+    nets = ("actor", "critic", "actor_target", "critic_target")
+    for i in range(7):
+        before = {n: getattr(agent, n).flat.clone() for n in nets}
+        agent.update(_batch(seed=i))
+        changed = {n: not torch.equal(before[n], getattr(agent, n).flat) for n in nets}
+        stepped = i % 3 == 0
+        assert changed == {"actor": stepped, "critic": True, "actor_target": stepped, "critic_target": stepped}, i
+        assert agent.actor_opt.steps[0] == i // 3 + 1 and agent.critic_opt.steps[0] == i + 1
+
+
+@pytest.mark.parametrize("path", ["fast", "autograd"])
+def test_target_policy_smoothing_enters_the_critic_target(path):
+    # y = r + gamma (1 - d) Q'(s', clip(mu'(s') + eps, -1, 1)): noise of +5 saturates the target action
+    # at +1, so the TD error is Q(s, a) - r - gamma (1 - d) Q'(s', 1), computed here by hand.
+    if path == "fast" and not FAST_PATH_AVAILABLE:
+        pytest.skip("no fast path in this torch")
+    from vcep_mj.ddpg import ddpg_update, ddpg_update_autograd
+
+    agent = DDPG(6, 1, Config(seed=3))
+    b = Batch(*(t.unsqueeze(0) for t in _batch(seed=4)))
+    with torch.no_grad():
+        q = agent.critic(torch.cat([b.obs, b.actions], 2))
+        q_next = agent.critic_target(torch.cat([b.next_obs, torch.ones_like(b.actions)], 2))
+        expected = q - (b.rewards + 0.9 * (1 - b.terminated) * q_next)
+    step = ddpg_update if path == "fast" else ddpg_update_autograd
+    td, _ = step(agent.nets, b, 0.9, 0.01, None, torch.full_like(b.actions, 5.0))
+    torch.testing.assert_close(td, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_target_noise_is_clipped_gaussian_from_the_agents_generator():
+    agent = DDPG(6, 1, Config(seed=0, target_noise=0.2, target_noise_clip=0.3))
+    eps = agent.only.target_noise(20000)
+    assert eps.shape == (20000, 1) and eps.dtype == np.float32
+    assert np.abs(eps).max() <= 0.3 + 1e-7 and (np.abs(eps) == np.float32(0.3)).mean() > 0.1  # P(|z| > 1.5) = 13%
+    assert abs(float(np.std(np.clip(np.random.default_rng(1).normal(0, 0.2, 20000), -0.3, 0.3))) - eps.std()) < 0.01
+    assert DDPG(6, 1, Config(seed=0)).only.target_noise(4) is None
+
+
+@pytest.mark.parametrize("stabilisers", [{}, {"target_noise": 0.2, "policy_delay": 2}], ids=["plain", "smoothed"])
+def test_autograd_reference_path_matches_the_fast_path(stabilisers):
     # The same agent on the same batches, one with the hand-written backward pass and fused Adam,
     # one with autograd and plain-tensor Adam: equal to float rounding after many updates.
-    fast = DDPG(6, 1, Config(seed=2))
-    ref = DDPG(6, 1, Config(seed=2, autograd=True))
+    fast = DDPG(6, 1, Config(seed=2, **stabilisers))
+    ref = DDPG(6, 1, Config(seed=2, autograd=True, **stabilisers))
     assert ref.autograd and (fast.autograd == (not FAST_PATH_AVAILABLE))
     for i in range(30):
         batch = _batch(seed=i)

@@ -54,9 +54,13 @@ def _rows(stats: list) -> list[tuple]:
     return [(s.episode, s.steps, s.episode_return, s.collisions, s.capacity, s.critic_loss) for s in stats]
 
 
-@pytest.mark.parametrize("clip", [None, 0.5])
-def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(clip):
-    cfgs = [Config(variant="vcep", seed=s, max_grad_norm=clip, **SHORT) for s in (0, 1, 2)]
+@pytest.mark.parametrize(
+    "stabilisers",
+    [{}, {"max_grad_norm": 0.5}, {"target_noise": 0.2, "target_noise_clip": 0.3, "policy_delay": 2}],
+    ids=["plain", "clipped", "smoothed-delayed"],
+)
+def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(stabilisers):
+    cfgs = [Config(variant="vcep", seed=s, **stabilisers, **SHORT) for s in (0, 1, 2)]
     together, stats = _together(cfgs, 5)
     for k, cfg in enumerate(cfgs):
         agent, alone = _alone(cfg, 5)
@@ -74,9 +78,10 @@ def test_lockstep_with_uneven_episodes_batches_and_warmups():
             seed=s,
             episodes=4,
             other_batch_factor=2.0,
+            policy_delay=3,  # agents that warmed up apart step their actors on different updates
             **{**SHORT, "learning_starts": warmup, "max_episode_steps": steps},
         )
-        for s, warmup, steps in ((3, 40, 25), (4, 40, 35), (5, 70, 30))
+        for s, warmup, steps in ((3, 40, 25), (4, 40, 35), (5, 71, 30))
     ]
     together, stats = _together(cfgs, 4)
     for k, cfg in enumerate(cfgs):

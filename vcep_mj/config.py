@@ -113,6 +113,13 @@ class Config:
     """Gradient steps per env step once learning has started."""
     max_grad_norm: float | None = None
     """Clip each agent's critic and actor gradient to this L2 norm (a stabiliser; None: off, as in the paper)."""
+    target_noise: float = 0.0
+    """Target-policy smoothing (a stabiliser): std of the Gaussian noise added to mu'(s') in the critic's
+    target (action units; 0: off, as in the paper; TD3 uses 0.2)."""
+    target_noise_clip: float = 0.5
+    """Clip of the target-policy smoothing noise (action units)."""
+    policy_delay: int = 1
+    """Step the actor and the targets every N critic updates (a stabiliser; 1: every update, as in the paper)."""
     autograd: bool = False
     """Compute updates with PyTorch autograd (the reference path: any new layer works at once) instead of
     the hand-written backward pass (the fast path, used when this torch has its private APIs)."""
@@ -199,6 +206,9 @@ class Config:
             _integer(self, name, 0, MAX_COUNT)
         _integer(self, "torch_threads", 0, 1024)
         _integer(self, "seed", 0, 2**63 - 1)
+        _integer(self, "policy_delay", 1, 1000)
+        _real(self, "target_noise", 0.0, math.inf, open_low=False)
+        _real(self, "target_noise_clip", 0.0, math.inf)
         if self.max_grad_norm is not None:
             _real(self, "max_grad_norm", 0.0, math.inf)
         for name in ("capacity_ceiling", "other_switch_episode"):

@@ -62,20 +62,37 @@ def clip_rows_(grad: torch.Tensor, max_norm: float | None) -> torch.Tensor:
     return grad
 
 
-def ddpg_update(
-    nets: Networks, batch: Batch, gamma: float, tau: float, max_grad_norm: float | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns the TD errors
-    `(K, B, 1)` and Q(s, mu(s)) `(K, B, 1)` (`losses` turns them into per-agent losses).
+def target_actions(nets: Networks, next_obs: torch.Tensor, target_noise: torch.Tensor | None) -> torch.Tensor:
+    """mu'(s'), plus the target-policy smoothing noise if given (already scaled and clipped), in [-1, 1]."""
+    action = nets.actor_target(next_obs)
+    return action if target_noise is None else action.add_(target_noise).clamp_(-1.0, 1.0)
 
-    critic: minimise mean (Q(s, a) - y)^2,  y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))
-    actor:  maximise mean Q(s, mu(s)) with the critic just updated
-    targets: theta' <- tau * theta + (1 - tau) * theta'
+
+def ddpg_update(
+    nets: Networks,
+    batch: Batch,
+    gamma: float,
+    tau: float,
+    max_grad_norm: float | None = None,
+    target_noise: torch.Tensor | None = None,
+    update_actor: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns the TD errors
+    `(K, B, 1)` and Q(s, mu(s)) `(K, B, 1)` (`losses` turns them into per-agent losses; None when
+    the actor was not updated).
+
+    critic: minimise mean (Q(s, a) - y)^2,  y = r + gamma * (1 - terminated) * Q'(s', mu'(s') + eps)
+    actor:  maximise mean Q(s, mu(s)) with the critic just updated (only if `update_actor`)
+    targets: theta' <- tau * theta + (1 - tau) * theta' (only if `update_actor`)
+
+    Two stabilisers that keep the algorithm DDPG (Fujimoto et al. 2018 add them in TD3, with a
+    second critic that this does not): `target_noise` eps `(K, B, action_dim)` smooths the target
+    policy (None: eps = 0, DDPG), and skipping `update_actor` on some steps delays the policy.
     """
-    actor, critic, actor_target, critic_target = nets.actor, nets.critic, nets.actor_target, nets.critic_target
+    actor, critic, critic_target = nets.actor, nets.critic, nets.critic_target
     n = batch.obs.shape[1]
     with torch.no_grad():
-        next_q = critic_target(torch.cat([batch.next_obs, actor_target(batch.next_obs)], dim=2))
+        next_q = critic_target(torch.cat([batch.next_obs, target_actions(nets, batch.next_obs, target_noise)], dim=2))
         # Bootstrap unless the episode really ended: a time-limit truncation is not an end.
         y = torch.addcmul(batch.rewards, next_q, batch.terminated.neg().add_(1.0), value=gamma)
         q, acts = critic.forward(torch.cat([batch.obs, batch.actions], dim=2))
@@ -83,6 +100,8 @@ def ddpg_update(
         critic_grad, _ = critic.backward(acts, (2.0 / n) * td)
         assert critic_grad is not None
         nets.critic_opt.step(critic.flat, clip_rows_(critic_grad, max_grad_norm))
+        if not update_actor:
+            return td, None
 
         action, actor_acts = actor.forward(batch.obs)
         q_pi, critic_acts = critic.forward(torch.cat([batch.obs, action], dim=2))
@@ -95,7 +114,7 @@ def ddpg_update(
         nets.actor_opt.step(actor.flat, clip_rows_(actor_grad, max_grad_norm))
 
         critic_target.soft_update_from(critic, tau)
-        actor_target.soft_update_from(actor, tau)
+        nets.actor_target.soft_update_from(actor, tau)
     return td, q_pi
 
 
@@ -105,14 +124,17 @@ def ddpg_update_autograd(
     gamma: float,
     tau: float,
     max_grad_norm: float | None = None,
+    target_noise: torch.Tensor | None = None,
+    update_actor: bool = True,
     fused_adam: bool = FAST_PATH_AVAILABLE,
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     """`ddpg_update` on the reference path: the same losses, differentiated by PyTorch's autograd
     through `StackedMLP.apply`. Agents are independent, so the gradient of the sum of their losses
     is each agent's own gradient in its row. Equals `ddpg_update` to float rounding (tested)."""
     actor, critic, actor_target, critic_target = nets.actor, nets.critic, nets.actor_target, nets.critic_target
     with torch.no_grad():
-        next_q = critic_target.apply(critic_target.flat, torch.cat([batch.next_obs, actor_target(batch.next_obs)], 2))
+        next_action = target_actions(nets, batch.next_obs, target_noise)
+        next_q = critic_target.apply(critic_target.flat, torch.cat([batch.next_obs, next_action], 2))
         y = batch.rewards + gamma * (1.0 - batch.terminated) * next_q
     critic_flat = critic.flat.detach().requires_grad_()
     q = critic.apply(critic_flat, torch.cat([batch.obs, batch.actions], dim=2))
@@ -120,6 +142,8 @@ def ddpg_update_autograd(
     (grad,) = torch.autograd.grad((td * td).mean(dim=(1, 2)).sum(), critic_flat)
     with torch.no_grad():
         nets.critic_opt.step(critic.flat, clip_rows_(grad, max_grad_norm), fused=fused_adam)
+    if not update_actor:
+        return td.detach(), None
     actor_flat = actor.flat.detach().requires_grad_()
     q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, actor.apply(actor_flat, batch.obs)], dim=2))
     (grad,) = torch.autograd.grad(-q_pi.mean(dim=(1, 2)).sum(), actor_flat)
@@ -133,6 +157,13 @@ def ddpg_update_autograd(
 def losses(td: torch.Tensor, q_pi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-agent critic loss mean(td^2) and actor loss -mean(Q(s, mu(s))) from `ddpg_update`'s output."""
     return (td * td).mean(dim=(1, 2)), -q_pi.mean(dim=(1, 2))
+
+
+def _row_mean(t: torch.Tensor | None, i: int, square: bool = False) -> float:
+    if t is None:
+        return math.nan
+    row = t[i : i + 1]
+    return float((row * row if square else row).mean())
 
 
 class Member:
@@ -152,8 +183,10 @@ class Member:
         self.episode = 0  # training episodes begun
         self.env_steps = 0
         self.updates = 0
-        # (td, q_pi, row) of its last update: the stacked outputs and its row in them (sliced when read).
-        self.last_update: tuple[torch.Tensor, torch.Tensor, int] | None = None
+        # (tensor, row) of its last critic and actor updates: the stacked TD errors and Q(s, mu(s)) and
+        # its row in them (sliced when read).
+        self.last_td: tuple[torch.Tensor, int] | None = None
+        self.last_q_pi: tuple[torch.Tensor, int] | None = None
 
     def begin_episode(self, episode: int) -> None:
         """Apply the schedule for training episode `episode` (1-based) and decay the noise."""
@@ -199,11 +232,24 @@ class Member:
     @property
     def last_losses(self) -> dict[str, float]:
         """Critic and actor loss of the last update (NaN before the first), computed when asked."""
-        if self.last_update is None:
-            return {"critic_loss": math.nan, "actor_loss": math.nan}
-        td, q_pi, i = self.last_update
-        critic_loss, actor_loss = losses(td[i : i + 1], q_pi[i : i + 1])
-        return {"critic_loss": float(critic_loss[0]), "actor_loss": float(actor_loss[0])}
+        critic = math.nan if self.last_td is None else _row_mean(*self.last_td, square=True)
+        actor = math.nan if self.last_q_pi is None else -_row_mean(*self.last_q_pi)
+        return {"critic_loss": critic, "actor_loss": actor}
+
+    @property
+    def updates_actor(self) -> bool:
+        """Whether its next update also steps the actor and the targets (every `policy_delay`-th)."""
+        return self.updates % self.cfg.policy_delay == 0
+
+    def target_noise(self, batch_size: int) -> np.ndarray | None:
+        """Target-policy smoothing noise for one update, `(batch_size, action_dim)`, drawn from its
+        generator: N(0, target_noise^2) clipped to +-target_noise_clip (None when off)."""
+        std = self.cfg.target_noise
+        if std == 0:
+            return None
+        eps = std * self.rng.standard_normal((batch_size, self.action_dim))
+        clip = self.cfg.target_noise_clip
+        return np.clip(eps, -clip, clip).astype(np.float32)
 
     def state_dict(self) -> dict:
         """Its part of a checkpoint (`vcep_mj.checkpoint`)."""
@@ -238,7 +284,10 @@ class DDPG:
     batch sizes, noise and budgets may differ.
     """
 
-    SHARED = ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd", "max_grad_norm")
+    SHARED = (
+        ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd", "max_grad_norm")
+        + ("target_noise", "target_noise_clip", "policy_delay")
+    )
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
         cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)
@@ -370,12 +419,14 @@ class DDPG:
 
     def _update(self, agents: list[int]) -> None:
         """One update for `agents`, each on a minibatch from its own buffer. Agents whose batch sizes
-        differ (`other` with a batch factor) are updated in separate groups; a group that is not the
-        whole stack is updated on a copy of its rows, which are then written back."""
-        groups: dict[int, list[int]] = {}
+        differ (`other` with a batch factor), or of which only some step their actor this time
+        (`policy_delay` with different update counts), are updated in separate groups; a group that
+        is not the whole stack is updated on a copy of its rows, which are then written back."""
+        groups: dict[tuple[int, bool], list[int]] = {}
         for k in agents:
-            groups.setdefault(self.members[k].batch_size, []).append(k)
-        for batch_size, group in groups.items():
+            m = self.members[k]
+            groups.setdefault((m.batch_size, m.updates_actor), []).append(k)
+        for (batch_size, _), group in groups.items():
             members = [self.members[k] for k in group]
             samples = [m.buffer.sample_rows(batch_size) for m in members]
             rows = samples[0][None] if len(samples) == 1 else np.stack(samples)
@@ -390,10 +441,15 @@ class DDPG:
 
     def _apply_update(self, nets: Networks, batch: Batch, members: list[Member]) -> None:
         cfg = members[0].cfg
+        n = batch.obs.shape[1]
+        noise = [m.target_noise(n) for m in members]
+        target_noise = None if noise[0] is None else torch.from_numpy(np.stack(noise))  # type: ignore[arg-type]
         step = ddpg_update_autograd if self.autograd else ddpg_update
-        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm)
+        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm, target_noise, members[0].updates_actor)
         for i, m in enumerate(members):
-            m.last_update = (td, q_pi, i)
+            m.last_td = (td, i)
+            if q_pi is not None:
+                m.last_q_pi = (q_pi, i)
             m.updates += 1
 
     # ---------------------------------------------------------------------------- checkpoints

@@ -64,24 +64,28 @@ def run_sweep_job(job: dict, out: str) -> dict:
     return result
 
 
-def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> dict[str, dict]:
-    """Run the jobs not already done (`spawn` workers); results by name."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    (out / "jobs").mkdir(parents=True, exist_ok=True)
+def finished_jobs(jobs: list[SweepJob], out: Path) -> dict[str, dict]:
+    """The results in `<out>/jobs` of those `jobs` that are done with this very definition, by name."""
     done: dict[str, dict] = {}
-    todo = []
     for job in jobs:
         path = out / "jobs" / f"{job.name}.json"
         try:
             result = json.loads(path.read_text()) if path.exists() else None
         except ValueError:
             result = None
-        if result is not None and result["job"] == dataclasses.asdict(job):
+        if isinstance(result, dict) and result.get("job") == dataclasses.asdict(job):
             done[job.name] = result
-        else:
-            todo.append(job)
+    return done
+
+
+def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> dict[str, dict]:
+    """Run the jobs not already done (`spawn` workers); results by name."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    (out / "jobs").mkdir(parents=True, exist_ok=True)
+    done = finished_jobs(jobs, out)
+    todo = [job for job in jobs if job.name not in done]
     log(f"{len(done)} configurations done, {len(todo)} to run")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(run_sweep_job, dataclasses.asdict(j), str(out)): j.name for j in todo}
