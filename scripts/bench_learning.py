@@ -4,6 +4,7 @@ and generalise? Seeds in lockstep, results kept in `<out>/jobs/`, report in docs
     python scripts/bench_learning.py                 # both goals, 5 seeds
     python scripts/bench_learning.py --goal stable   # or: generalise
     python scripts/bench_learning.py --quick         # 2 seeds, short: a smoke run
+    python scripts/bench_learning.py --goal ablation # what the policy sees, 3 seeds each
 
 Goals (issue 11), with the `tuned` preset and no other setting:
 - stable: on `default`, 1000 episodes, evaluation every 50 (20 deterministic episodes); once a seed
@@ -12,6 +13,10 @@ Goals (issue 11), with the `tuned` preset and no other setting:
 - generalise: trained on `random` layouts only, 2000 episodes, then evaluated on the held-out suite
   (`vcep_mj.layouts.HELDOUT_SUITE`, 20 episodes each): success >= 0.90 on the suite and on
   `default` in at least 4 of 5 seeds, and above the scripted baseline on the same episodes.
+- ablation (not a goal: how the observation was chosen): `generalise` for each observation in
+  `OBSERVATIONS`, 3 seeds, evaluated also on `random` (20 fresh layouts of the training
+  distribution, from the evaluation seed stream: a validation set). The choice uses that
+  validation success only; the held-out suite is reported beside it, never used to choose.
 """
 
 from __future__ import annotations
@@ -29,18 +34,52 @@ from vcep_mj.cli import ArgumentParser
 from vcep_mj.config import build_config
 from vcep_mj.fileio import atomic_write_text
 from vcep_mj.layouts import HELDOUT_SUITE
-from vcep_mj.study.sweep import SweepJob, run_sweep
+from vcep_mj.study.sweep import SweepJob, finished_jobs, run_sweep
+
+# What the policy sees (env arguments, see PathPlanningEnv); the paper's three rays first.
+OBSERVATIONS = {
+    "rays3": {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False},
+    "rays9": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": False},
+    "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
+}
+
+
+def ablation_section(results: dict[str, dict]) -> list[str]:
+    lines = [
+        "## Ablation: what the policy sees (trained on `random`)",
+        "",
+        "Chosen by the validation success (`random`: 20 fresh layouts of the training distribution per seed, "
+        "evaluation seed stream); the held-out suite is measured, not used to choose.",
+        "",
+        "| observation | env arguments | seeds | validation (`random`) | held-out suite mean | `default` | "
+        "validation per seed | suite per seed | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in OBSERVATIONS:
+        if f"ablation_{name}" not in results:
+            continue
+        r = results[f"ablation_{name}"]
+        final = [ev[-1] for ev in r["evals"]]
+        val = [f["random"] for f in final]
+        suite = [float(np.mean([f[lay] for lay in HELDOUT_SUITE])) for f in final]
+        args = ", ".join(f"{k}={v}" for k, v in OBSERVATIONS[name].items())
+        lines.append(
+            f"| {name} | {args} | {len(final)} | {np.mean(val):.2f} | {np.mean(suite):.2f} | "
+            f"{np.mean([f['default'] for f in final]):.2f} | {' '.join(f'{v:.2f}' for v in val)} | "
+            f"{' '.join(f'{v:.2f}' for v in suite)} | {r['wall_s']:.0f} |"
+        )
+    return [*lines, ""]
 
 
 def baseline(layouts: tuple[str, ...], episodes: int, seeds: list[int]) -> dict[str, float]:
     """The scripted rules' success per layout, on the evaluation episodes of each seed."""
-    from vcep_mj.baseline import ScriptedPolicy
+    from vcep_mj.baseline import SENSORS, ScriptedPolicy
     from vcep_mj.training import evaluate, make_env
 
     cfg = build_config("tuned")
     out = {}
     for layout in layouts:
-        env = make_env(cfg, layout=layout)
+        env = make_env(cfg, layout=layout, **SENSORS)  # the rules read the paper's three rays
         rates = []
         for seed in seeds:
             policy = ScriptedPolicy()
@@ -119,9 +158,27 @@ def generalise_section(result: dict, base: dict[str, float]) -> list[str]:
     return lines
 
 
+def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
+    """The jobs of each goal (and of the ablation), with the `tuned` preset as it is now."""
+    tuned = build_config("tuned").to_dict()
+    stable = {"episodes": 100 if quick else 1000, "eval_every": 50, "eval_episodes": 20, "eval_layouts": ["default"]}
+    episodes = 200 if quick else 2000
+    generalise = {"layout": "random", "episodes": episodes, "eval_every": episodes, "eval_episodes": 20}
+    ablation = {**generalise, "eval_layouts": ["random", *HELDOUT_SUITE]}
+    generalise["eval_layouts"] = list(HELDOUT_SUITE)
+    return {
+        "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
+        "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise)],
+        "ablation": [
+            SweepJob(f"ablation_{name}", {**tuned, **ablation, **sensors, "video": False}, seeds[:3], sensors)
+            for name, sensors in OBSERVATIONS.items()
+        ],
+    }
+
+
 def main() -> int:
     p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--goal", choices=["stable", "generalise", "both"], default="both")
+    p.add_argument("--goal", choices=["stable", "generalise", "both", "ablation"], default="both")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--quick", action="store_true", help="2 seeds, 100 / 200 episodes")
     p.add_argument("--out", type=Path, default=Path("studies/learning"))
@@ -129,38 +186,31 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = p.parse_args()
     seeds = list(range(2 if args.quick else args.seeds))
-    tuned = build_config("tuned").to_dict()
-    jobs = []
-    if args.goal in ("stable", "both"):
-        over = {
-            "episodes": 100 if args.quick else 1000,
-            "eval_every": 50,
-            "eval_episodes": 20,
-            "eval_layouts": ["default"],
-        }
-        jobs.append(SweepJob("stable", {**tuned, **over, "video": False}, seeds, over))
-    if args.goal in ("generalise", "both"):
-        episodes = 200 if args.quick else 2000
-        over = {"layout": "random", "episodes": episodes, "eval_every": episodes, "eval_episodes": 20}
-        over["eval_layouts"] = list(HELDOUT_SUITE)
-        jobs.append(SweepJob("generalise", {**tuned, **over, "video": False}, seeds, over))
+    jobs = all_jobs(args.quick, seeds)
+    run = jobs["stable"] + jobs["generalise"] if args.goal == "both" else jobs[args.goal]
     t0 = time.perf_counter()
-    results = run_sweep(jobs, args.out, workers=args.workers)
+    run_sweep(run, args.out, workers=args.workers)
+    # The report has a section for every job of the current definitions found on disk.
+    results = finished_jobs([j for js in jobs.values() for j in js], args.out)
     fig_dir = args.report.parent / "learning_figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     command = "python scripts/bench_learning.py " + " ".join(sys.argv[1:])
+    walls = ", ".join(f"{name} {r['wall_s'] / 60:.0f} min" for name, r in results.items())
     lines = [
         "# Does the default agent learn, stay learned, and generalise?",
         "",
         f"Generated by `{command.strip()}` on {platform.machine()}, {os.cpu_count()} cores "
-        f"({(time.perf_counter() - t0) / 60:.1f} min this invocation; jobs kept in `{args.out}/jobs`). "
-        "The `tuned` preset, no other setting; every seed run is reported.",
+        f"({(time.perf_counter() - t0) / 60:.1f} min this invocation; worker time per job: {walls}; jobs kept "
+        f"in `{args.out}/jobs`). The `tuned` preset, no other setting (the ablation varies what the policy "
+        "sees); every seed run is reported.",
         "",
     ]
     if "stable" in results:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
     if "generalise" in results:
         lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds))
+    if any(name.startswith("ablation_") for name in results):
+        lines += ablation_section(results)
     atomic_write_text(args.report, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

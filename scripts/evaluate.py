@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.baseline import SENSORS, ScriptedPolicy
 from vcep_mj.cli import ArgumentParser, fail
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
@@ -29,8 +29,8 @@ def _checkpoint_path(target: Path) -> Path:
     return target / "checkpoints" / "last.pt" if target.is_dir() else target
 
 
-def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool) -> dict:
-    env = make_env(cfg, layout=args.layout, render_mode="rgb_array" if video else None)
+def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_args) -> dict:
+    env = make_env(cfg, layout=args.layout, render_mode="rgb_array" if video else None, **env_args)
     rows = []
     for i in range(args.episodes):
         reset()
@@ -75,9 +75,14 @@ def main(argv: list[str] | None = None) -> int:
         Config(layout=args.layout)  # validates the name before anything is loaded
         if args.target is not None and not args.baseline:
             ckpt = _checkpoint_path(args.target)
-            probe = make_env(Config())
-            agent, _ = DDPG.load(ckpt, probe.observation_space.shape[0], probe.action_space.shape[0])
+            agent, _ = DDPG.load(ckpt)  # its sizes are checked against its own env below
             cfg = agent.cfg
+            probe = make_env(cfg)
+            if (agent.obs_dim, agent.action_dim) != (probe.observation_space.shape[0], probe.action_space.shape[0]):
+                fail(
+                    f"checkpoint {str(ckpt)!r} has obs_dim {agent.obs_dim}, action_dim {agent.action_dim}, but its "
+                    f"config's env has {probe.observation_space.shape[0]} and {probe.action_space.shape[0]}"
+                )
             out = args.out or (
                 ckpt.parent.parent / "evaluation" if args.target.is_dir() else ckpt.parent / "evaluation"
             )
@@ -99,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         summaries.append(evaluate_policy("ddpg", agent.policy(), lambda: None, cfg, args, out, video))
     if agent is None or not args.no_baseline:
         policy = ScriptedPolicy()
-        summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video))
+        summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video, **SENSORS))
     path = out / f"summary_{layout_label(args.layout)}.json"
     atomic_write_json(path, summaries)
     print(f"wrote {path}")

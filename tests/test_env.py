@@ -68,6 +68,60 @@ def test_ray_angle_is_configurable():
     assert info["ranges_m"][0] == pytest.approx(0.88 / math.cos(math.radians(30)), abs=0.01)
 
 
+@pytest.mark.parametrize("n_rays, spread", [(9, 90.0), (5, 60.0), (4, 45.0)])
+def test_n_rays_read_a_wall_at_their_own_angles(n_rays, spread):
+    # A wall whose face is 0.8 m ahead of the mast (x = 0.12): ray i at angle a_i (left to right,
+    # evenly over +-spread) reads 0.8 / cos(a_i) where that is within d_max, and misses otherwise.
+    env = PathPlanningEnv(n_rays=n_rays, ray_angle_deg=spread)
+    layout = {"boxes": [[1.02, 0.0, 0.1, 2.4]], "start": [0.0, 0.0, 0.0], "goal": [-2.0, -2.0]}
+    obs, info = env.reset(options={"layout": layout})
+    angles = np.linspace(spread, -spread, n_rays)
+    expected = [0.8 / math.cos(math.radians(a)) if abs(a) < 89 else math.inf for a in angles]
+    expected = np.minimum(expected, env.d_max)
+    np.testing.assert_allclose(info["ranges_m"], expected, atol=0.01)
+    assert obs.shape == (n_rays + 3,) == env.observation_space.shape
+    np.testing.assert_allclose(obs[:n_rays], expected / env.d_max, atol=0.01)
+    # the goal at (-2, -2) is behind-right: distance, then sin and cos of the bearing (-135 deg)
+    assert obs[n_rays] == pytest.approx(math.hypot(2, 2) / env.arena_diagonal_m, abs=1e-3)
+    assert obs[n_rays + 1] == pytest.approx(math.sin(math.radians(-135)), abs=1e-3)
+    assert obs[n_rays + 2] == pytest.approx(math.cos(math.radians(-135)), abs=1e-3)
+
+
+def test_three_rays_by_number_are_the_papers_rays():
+    a, b = PathPlanningEnv(), PathPlanningEnv(n_rays=3, ray_angle_deg=45.0, previous_action=False)
+    oa, _ = a.reset(seed=1)
+    ob, _ = b.reset(seed=1)
+    for _ in range(20):
+        np.testing.assert_array_equal(oa, ob)
+        oa, *_ = a.step(np.array([0.4]))
+        ob, *_ = b.step(np.array([0.4]))
+
+
+def test_previous_action_is_the_last_command_clipped():
+    env = PathPlanningEnv(previous_action=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (7,) and obs[6] == 0.0
+    obs, *_ = env.step(np.array([0.25]))
+    assert obs[6] == np.float32(0.25)
+    obs, *_ = env.step(np.array([3.0]))
+    assert obs[6] == 1.0
+    obs, _ = env.reset()
+    assert obs[6] == 0.0
+
+
+def test_v1_is_registered_with_more_rays_and_the_previous_action():
+    env = gym.make(vcep_mj.ENV_V1_ID)
+    assert env.observation_space.shape == (13,)
+    assert env.unwrapped.n_rays == 9 and env.unwrapped.previous_action
+    check_env(env.unwrapped)
+    assert gym.make(vcep_mj.ENV_ID).observation_space.shape == (6,)  # v0 stays the paper's
+
+
+def test_the_scripted_rules_refuse_another_observation():
+    with pytest.raises(ValueError, match=r"paper's observation of shape \(6,\).*got shape \(13,\)"):
+        ScriptedPolicy()(np.zeros(13, np.float32))
+
+
 def _steady_state(env, action, steps=40, skip=15):
     env.reset(options={"layout": EMPTY_CENTRE})
     d, m = env.data, env.model
@@ -280,6 +334,9 @@ def test_out_of_range_action_is_clipped():
         ({"layout": {"boxes": [[-2.0, -2.0, 0.3, 0.3]], "start": [-2.0, -2.0, 0.0], "goal": [2, 2]}}, "infeasible"),
         ({"layout": {"boxes": [[2.0, 2.0, 0.3, 0.3]], "start": [-2.0, -2.0, 0.0], "goal": [2, 2]}}, "goal"),
         ({"model_path": "/nonexistent/scene.xml"}, "does not exist"),
+        ({"n_rays": 0}, r"n_rays must be an integer in \[1, 64\], got 0"),
+        ({"n_rays": 2.5}, "n_rays"),
+        ({"previous_action": "yes"}, "previous_action must be True or False"),
     ],
 )
 def test_bad_arguments_are_rejected(kwargs, match):

@@ -23,6 +23,10 @@ import math
 
 import numpy as np
 
+SENSORS = {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False}
+"""The env arguments of the observation the rules read (the paper's: `PathPlanning-v0`); compare a
+learned policy with other sensors against the rules on the same layouts and seeds with these."""
+
 
 class ScriptedPolicy:
     """`policy(obs) -> action` for `PathPlanningEnv` observations; deterministic.
@@ -46,6 +50,11 @@ class ScriptedPolicy:
         self._avoid_turn = 0.0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if np.shape(obs) != (6,):
+            raise ValueError(
+                f"the scripted rules read the paper's observation of shape (6,) (3 rays, goal distance, "
+                f"sin and cos of its bearing: env arguments {SENSORS}), got shape {np.shape(obs)}"
+            )
         left, front, right = (float(v) < self.react_fraction for v in obs[:3])
         bearing = math.atan2(float(obs[4]), float(obs[5]))
         if front and left and right:

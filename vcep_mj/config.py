@@ -31,6 +31,7 @@ from vcep_mj.buffer import (
 from vcep_mj.env import check_collision_mode
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
+from vcep_mj.scene import MAX_RAYS
 
 NOISE_KINDS = ("gaussian", "ou")
 _TUPLES = ("hidden_sizes", "eval_layouts", "random_boxes", "random_box_half_m", "random_walls", "random_wall_length_m")
@@ -82,6 +83,12 @@ class Config:
     """Uniform jitter (m) of the start position per axis at each reset (0: the paper's fixed start)."""
     start_noise_yaw_deg: float = 10.0
     """Uniform jitter (degrees) of the start heading at each reset."""
+    n_rays: int = 3
+    """Rangefinder rays, evenly from +ray_angle_deg (left) to -ray_angle_deg (the paper: 3)."""
+    ray_angle_deg: float = 45.0
+    """Angle of the outermost rays from the heading, degrees in (0, 90] (the paper: 45)."""
+    previous_action: bool = False
+    """Append the previous action to the observation (the paper: no)."""
     random_boxes: tuple[int, ...] = RandomLayoutSpec.boxes
     """Random layouts: number of boxes, (min, max)."""
     random_box_half_m: tuple[float, ...] = RandomLayoutSpec.box_half_m
@@ -207,6 +214,10 @@ class Config:
         _integer(self, "torch_threads", 0, 1024)
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "policy_delay", 1, 1000)
+        _integer(self, "n_rays", 1, MAX_RAYS)
+        _real(self, "ray_angle_deg", 0.0, 90.0)
+        if not isinstance(self.previous_action, bool):
+            raise ValueError(f"previous_action must be true or false, got {self.previous_action!r}")
         _real(self, "target_noise", 0.0, math.inf, open_low=False)
         _real(self, "target_noise_clip", 0.0, math.inf)
         if self.max_grad_norm is not None:

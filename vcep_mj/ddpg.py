@@ -285,9 +285,15 @@ class DDPG:
     """
 
     SHARED = (
-        ("hidden_sizes", "actor_lr", "critic_lr", "gamma", "tau", "gradient_steps", "autograd", "max_grad_norm")
-        + ("target_noise", "target_noise_clip", "policy_delay")
-    )
+        "hidden_sizes",
+        "actor_lr",
+        "critic_lr",
+        "gamma",
+        "tau",
+        "gradient_steps",
+        "autograd",
+        "max_grad_norm",
+    ) + ("target_noise", "target_noise_clip", "policy_delay")
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
         cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)

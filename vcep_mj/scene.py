@@ -1,9 +1,13 @@
 """The scene builder: a layout in, a compiled MuJoCo model out, with the ids and masks a step needs.
 
-`SceneBuilder(model_path, ray_angle_deg)` reads and checks the MJCF scene once (`models/scene.xml`
-by default, which includes `models/robot.xml`), and `build(boxes)` returns a `Scene` for a set of
-box obstacles: the compiled model, fresh `MjData`, the side rays turned to `ray_angle_deg`, and
-every id the env looks up per step. Obstacles are new geoms of a freshly compiled model (MjSpec),
+`SceneBuilder(model_path, ray_angle_deg, n_rays)` reads and checks the MJCF scene once
+(`models/scene.xml` by default, which includes `models/robot.xml`), and `build(boxes)` returns a
+`Scene` for a set of box obstacles: the compiled model, fresh `MjData`, the rays turned to their
+angles, and every id the env looks up per step. Three rays (the paper) are the scene's own sites
+`ray_left`, `ray_front`, `ray_right`, the side ones turned to +-`ray_angle_deg`; any other number
+`n_rays` adds sites `ray_0` ... `ray_{n-1}` (left to right, evenly from +`ray_angle_deg` to
+-`ray_angle_deg`; one ray looks ahead) with a rangefinder each, on the robot body at the position
+and default class of `ray_front`. Obstacles are new geoms of a freshly compiled model (MjSpec),
 never moved geoms of an old one: moving a compiled geom leaves stale bounding volumes and the
 robot drives through the box (see shared/DESIGN.md). The default layout's model is compiled once
 and reused.
@@ -32,6 +36,7 @@ RAY_SITES = ("ray_left", "ray_front", "ray_right")
 RANGE_SENSORS = ("range_left", "range_front", "range_right")
 OBSTACLE_PREFIX = "obstacle_"
 OBSTACLE_HEIGHT_M = 0.3
+MAX_RAYS = 64
 
 _REQUIRED = {
     mujoco.mjtObj.mjOBJ_SITE: ("goal", *RAY_SITES),
@@ -54,7 +59,7 @@ class Scene:
     robot_body: int
     root_qpos: int
     root_qvel: int
-    range_adr: np.ndarray  # sensordata addresses of the three ranges (left, front, right)
+    range_adr: np.ndarray  # sensordata addresses of the ranges, left to right
     ray_sites: np.ndarray
     wheel_radius: float
     track: float
@@ -72,12 +77,17 @@ class Scene:
 class SceneBuilder:
     """Reads a scene file once; `build(boxes)` compiles it with those obstacles (see module doc)."""
 
-    def __init__(self, model_path: str | Path | None = None, ray_angle_deg: float = 45.0) -> None:
+    def __init__(self, model_path: str | Path | None = None, ray_angle_deg: float = 45.0, n_rays: int = 3) -> None:
         self.model_path = Path(model_path) if model_path is not None else DEFAULT_SCENE
         self.ray_angle_deg = float(ray_angle_deg)
+        self.ray_angles_deg = ray_angles(self.ray_angle_deg, n_rays)
         self._spec = _load_spec(self.model_path)
+        _require_names(_compile(self._spec, self.model_path), self.model_path)
+        if n_rays == 3:
+            self.ray_sites, self.range_sensors = RAY_SITES, RANGE_SENSORS
+        else:
+            self.ray_sites, self.range_sensors = _add_rays(self._spec, n_rays)
         base = _compile(self._spec, self.model_path)
-        _require_names(base, self.model_path)
         self.default_layout = _layout_from_model(base)
         self.arena_half_m = float(base.geom("floor").size[0])
         self.goal_radius_m = float(base.site("goal").size[0])
@@ -108,20 +118,67 @@ class SceneBuilder:
                     default=obstacle_class,
                 )
             model = _compile(spec, self.model_path)
-        set_ray_angles(model, self.ray_angle_deg)
-        return _index(model, mujoco.MjData(model), boxes)
+        set_ray_angles(model, self.ray_sites, self.ray_angles_deg)
+        return _index(model, mujoco.MjData(model), boxes, self.ray_sites, self.range_sensors)
 
 
-def set_ray_angles(model: mujoco.MjModel, ray_angle_deg: float) -> None:
-    """Turn the side rays to +-`ray_angle_deg` from the heading (a rangefinder looks along its site's +z)."""
-    for site, sign in (("ray_left", 1.0), ("ray_right", -1.0)):
-        yaw = sign * math.radians(ray_angle_deg)
-        quat = np.zeros(4)
-        mujoco.mju_quatZ2Vec(quat, np.array([math.cos(yaw), math.sin(yaw), 0.0]))
-        model.site_quat[model.site(site).id] = quat
+def ray_angles(ray_angle_deg: float, n_rays: int) -> tuple[float, ...]:
+    """The rays' angles from the heading in degrees, left (+) to right (-): evenly from
+    +ray_angle_deg to -ray_angle_deg; one ray looks ahead."""
+    if isinstance(n_rays, bool) or int(n_rays) != n_rays or not 1 <= n_rays <= MAX_RAYS:
+        raise ValueError(f"n_rays must be an integer in [1, {MAX_RAYS}], got {n_rays!r}")
+    if n_rays == 1:
+        return (0.0,)
+    return tuple(float(a) for a in np.linspace(ray_angle_deg, -ray_angle_deg, int(n_rays)))
 
 
-def _index(model: mujoco.MjModel, data: mujoco.MjData, boxes: tuple[Box, ...]) -> Scene:
+def set_ray_angles(model: mujoco.MjModel, sites: tuple[str, ...], angles_deg: tuple[float, ...]) -> None:
+    """Turn each ray site to its angle from the heading, in the horizontal plane (a rangefinder
+    looks along its site's +z). The paper's front ray (angle 0) keeps the scene file's direction."""
+    for site, angle in zip(sites, angles_deg, strict=True):
+        if site == "ray_front":
+            continue
+        i = model.site(site).id
+        model.site_quat[i] = _ray_quat(angle)
+        # A site compiled without a rotation shares its body's frame, and MuJoCo then skips its quat.
+        model.site_sameframe[i] = 0
+
+
+def _ray_quat(angle_deg: float) -> np.ndarray:
+    """The site rotation that points its +z (a rangefinder's ray) `angle_deg` left of the heading."""
+    yaw = math.radians(angle_deg)
+    quat = np.zeros(4)
+    mujoco.mju_quatZ2Vec(quat, np.array([math.cos(yaw), math.sin(yaw), 0.0]))
+    return quat
+
+
+def _add_rays(spec: mujoco.MjSpec, n: int) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Add n ray sites (at `ray_front`'s position and class) and their rangefinders to the spec."""
+    front = spec.site("ray_front")
+    template = spec.sensor("range_front")  # its data spec and noise/cutoff settings
+    body = front.parent
+    sites, sensors = [], []
+    for i in range(n):
+        site = body.add_site(name=f"ray_{i}", pos=front.pos, size=front.size, group=front.group, rgba=front.rgba)
+        site.type = front.type
+        site.quat = _ray_quat(90.0)  # any rotation: the builder turns each ray to its angle
+        sensor = spec.add_sensor(name=f"range_{i}", type=mujoco.mjtSensor.mjSENS_RANGEFINDER)
+        sensor.objtype = mujoco.mjtObj.mjOBJ_SITE
+        sensor.objname = site.name
+        sensor.intprm = template.intprm
+        sensor.cutoff = template.cutoff
+        sites.append(site.name)
+        sensors.append(sensor.name)
+    return tuple(sites), tuple(sensors)
+
+
+def _index(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    boxes: tuple[Box, ...],
+    ray_sites: tuple[str, ...] = RAY_SITES,
+    range_sensors: tuple[str, ...] = RANGE_SENSORS,
+) -> Scene:
     robot = model.body("robot").id
     robot_bodies = [b for b in range(model.nbody) if _is_descendant(model, b, robot)]
     floor = model.geom("floor").id
@@ -137,8 +194,8 @@ def _index(model: mujoco.MjModel, data: mujoco.MjData, boxes: tuple[Box, ...]) -
         robot_body=robot,
         root_qpos=int(model.jnt_qposadr[root]),
         root_qvel=int(model.jnt_dofadr[root]),
-        range_adr=np.array([model.sensor_adr[model.sensor(s).id] for s in RANGE_SENSORS]),
-        ray_sites=np.array([model.site(s).id for s in RAY_SITES]),
+        range_adr=np.array([model.sensor_adr[model.sensor(s).id] for s in range_sensors]),
+        ray_sites=np.array([model.site(s).id for s in ray_sites]),
         wheel_radius=wheel_radius,
         track=float(abs(model.body("left_wheel").pos[1] - model.body("right_wheel").pos[1])),
         wheel_qpos=[int(model.jnt_qposadr[j]) for j in wheels],

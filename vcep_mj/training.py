@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -28,17 +29,23 @@ StepHook = Callable[[gym.Env, np.ndarray, float, dict], None]
 
 
 def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
-    """The registered env with the run's layout, collision mode and time limit."""
-    return gym.make(
-        ENV_ID,
-        layout=layout or cfg.layout,
-        collision=cfg.collision,
-        max_episode_steps=cfg.max_episode_steps,
-        start_noise_m=cfg.start_noise_m,
-        start_noise_yaw_deg=cfg.start_noise_yaw_deg,
-        random_spec=cfg.random_spec(),
-        **kwargs,
-    )
+    """The registered env with the run's layout, collision mode, time limit and sensors (`kwargs`
+    override any env argument, e.g. `**vcep_mj.baseline.SENSORS` for the scripted rules)."""
+    args = {
+        "layout": layout or cfg.layout,
+        "collision": cfg.collision,
+        "max_episode_steps": cfg.max_episode_steps,
+        "start_noise_m": cfg.start_noise_m,
+        "start_noise_yaw_deg": cfg.start_noise_yaw_deg,
+        "random_spec": cfg.random_spec(),
+        "n_rays": cfg.n_rays,
+        "ray_angle_deg": cfg.ray_angle_deg,
+        "previous_action": cfg.previous_action,
+    }
+    with warnings.catch_warnings():
+        # v0 with the config's sensors is what is meant here; gymnasium's "v1 exists" note is not news.
+        warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
+        return gym.make(ENV_ID, **{**args, **kwargs})
 
 
 def episode_seed(seed: int, episode: int, stream: int = 0) -> int:

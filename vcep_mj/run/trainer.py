@@ -32,7 +32,7 @@ from typing import Any
 import gymnasium as gym
 import torch
 
-from vcep_mj.baseline import ScriptedPolicy
+from vcep_mj.baseline import SENSORS, ScriptedPolicy
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.errors import CheckpointError, DivergedError, RecordingError, RunFolderError
@@ -248,10 +248,11 @@ class Run:
 
     def _write_baseline(self) -> None:
         policy = ScriptedPolicy()
-        out = {
-            layout: evaluate(env, policy, self.cfg.eval_episodes, self.cfg.seed, reset_policy=policy.reset)
-            for layout, env in self.eval_envs.items()
-        }
+        out = {}
+        for layout in self.eval_envs:
+            env = make_env(self.cfg, layout=layout, **SENSORS)  # the rules read the paper's three rays
+            out[layout] = evaluate(env, policy, self.cfg.eval_episodes, self.cfg.seed, reset_policy=policy.reset)
+            env.close()
         self.folder.write_json("baseline.json", out)
 
 

@@ -73,12 +73,12 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
 
 def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
     """The scripted baseline (the paper's rules) under the same evaluation protocol, per seed."""
-    from vcep_mj.baseline import ScriptedPolicy
+    from vcep_mj.baseline import SENSORS, ScriptedPolicy
     from vcep_mj.config import Config
     from vcep_mj.training import evaluate, make_env
 
     cfg = Config.from_dict({**Config().to_dict(), **overrides})
-    envs = {layout: make_env(cfg, layout=layout) for layout in cfg.eval_layouts}
+    envs = {layout: make_env(cfg, layout=layout, **SENSORS) for layout in cfg.eval_layouts}
     out = []
     for seed in seeds:
         policy = ScriptedPolicy()
