@@ -470,7 +470,8 @@ class PathPlanningEnv(gym.Env):
     def _goal_distance(self) -> float:
         assert self.scene is not None
         p = self.scene.data.xpos[self.scene.robot_body]
-        return math.hypot(self.layout.goal[0] - p[0], self.layout.goal[1] - p[1])
+        dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
+        return math.sqrt(dx * dx + dy * dy)
 
     def _observe(self, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
         """Observation, the clipped ranges (read unless given) and the goal distance (m)."""
@@ -480,17 +481,19 @@ class PathPlanningEnv(gym.Env):
         p = self.scene.data.xpos[self.scene.robot_body]
         rot = self.scene.data.xmat[self.scene.robot_body].reshape(3, 3)
         dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
-        # Goal in the robot frame: project on the body's x (forward) and y (left) axes.
+        # Goal in the robot frame: project on the body's x (forward) and y (left) axes. Only +, *, /
+        # and sqrt (correctly rounded everywhere): the vector env computes the same bits with NumPy.
         fx = rot[0, 0] * dx + rot[1, 0] * dy
         fy = rot[0, 1] * dx + rot[1, 1] * dy
-        bearing = math.atan2(fy, fx)
-        distance = math.hypot(dx, dy)
+        norm = math.sqrt(fx * fx + fy * fy)
+        sin_b, cos_b = (fy / norm, fx / norm) if norm > 0 else (0.0, 1.0)
+        distance = math.sqrt(dx * dx + dy * dy)
         n = self.n_rays
         obs = np.empty(self.observation_space.shape, dtype=np.float32)  # fresh: never a view of sensordata
         obs[:n] = ranges / self.d_max
         obs[n] = min(distance / self.arena_diagonal_m, 1.0)
-        obs[n + 1] = math.sin(bearing)
-        obs[n + 2] = math.cos(bearing)
+        obs[n + 1] = sin_b
+        obs[n + 2] = cos_b
         if self.previous_action:
             obs[n + 3] = self._prev_action
         return obs, ranges, distance
