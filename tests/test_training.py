@@ -7,7 +7,7 @@ import torch
 
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
-from vcep_mj.training import make_env, train_episode, train_episodes
+from vcep_mj.training import make_env, make_vector_env, train_episode, train_episodes
 
 # Short episodes, the default 64-64 networks (so the stacked matrix products are the real ones).
 SHORT = dict(max_episode_steps=30, learning_starts=40, batch_size=16, buffer_c0=100, start_noise_m=0.1)
@@ -19,8 +19,8 @@ def _alone(cfg: Config, episodes: int) -> tuple[DDPG, list]:
     return agent, [train_episode(env, agent, e) for e in range(1, episodes + 1)]
 
 
-def _together(cfgs: list[Config], episodes: int) -> tuple[DDPG, dict]:
-    envs = [make_env(c) for c in cfgs]
+def _together(cfgs: list[Config], episodes: int, vector: bool = True) -> tuple[DDPG, dict]:
+    envs = make_vector_env(cfgs) if vector else [make_env(c) for c in cfgs]
     agent = DDPG(6, 1, cfgs)
     stats: dict[int, list] = {k: [] for k in range(len(cfgs))}
     train_episodes(envs, agent, 1, episodes, lambda k, s: stats[k].append(s))
@@ -59,16 +59,18 @@ def _rows(stats: list) -> list[tuple]:
     [{}, {"max_grad_norm": 0.5}, {"target_noise": 0.2, "target_noise_clip": 0.3, "policy_delay": 2}],
     ids=["plain", "clipped", "smoothed-delayed"],
 )
-def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(stabilisers):
+@pytest.mark.parametrize("vector", [True, False], ids=["vector-env", "single-envs"])
+def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(stabilisers, vector):
     cfgs = [Config(variant="vcep", seed=s, **stabilisers, **SHORT) for s in (0, 1, 2)]
-    together, stats = _together(cfgs, 5)
+    together, stats = _together(cfgs, 5, vector)
     for k, cfg in enumerate(cfgs):
         agent, alone = _alone(cfg, 5)
         assert _rows(stats[k]) == _rows(alone), f"seed {cfg.seed}"
         _same_agent(together, k, agent)
 
 
-def test_lockstep_with_uneven_episodes_batches_and_warmups():
+@pytest.mark.parametrize("vector", [True, False], ids=["vector-env", "single-envs"])
+def test_lockstep_with_uneven_episodes_batches_and_warmups(vector):
     # Different episode lengths (so agents leave the stack at different steps and switch to the larger
     # batch of `other` at different steps) and different warm-ups (so only some agents learn at first):
     # the sub-stack paths of DDPG._update (a group of rows updated apart, then written back).
@@ -83,7 +85,7 @@ def test_lockstep_with_uneven_episodes_batches_and_warmups():
         )
         for s, warmup, steps in ((3, 40, 25), (4, 40, 35), (5, 71, 30))
     ]
-    together, stats = _together(cfgs, 4)
+    together, stats = _together(cfgs, 4, vector)
     for k, cfg in enumerate(cfgs):
         agent, alone = _alone(cfg, 4)
         assert [s.batch_size for s in alone] == [16, 16, 32, 32]
@@ -97,6 +99,10 @@ def test_lockstep_rejects_mismatched_inputs():
         train_episodes([make_env(cfgs[0])], DDPG(6, 1, cfgs), 1, 2)
     with pytest.raises(ValueError, match="must share tau"):
         DDPG(6, 1, [cfgs[0], Config(seed=1, **{**SHORT, "tau": 0.5})])
+    with pytest.raises(ValueError, match="one env per agent, got 2 envs for 3 agents"):
+        train_episodes(make_vector_env(cfgs), DDPG(6, 1, [*cfgs, Config(seed=2, **SHORT)]), 1, 2)
+    with pytest.raises(ValueError, match="must share collision: 'terminate' != 'respawn'"):
+        make_vector_env([cfgs[0], Config(seed=1, collision="terminate", **SHORT)])
 
 
 def test_a_stack_checkpoint_row_resumes_alone_exactly(tmp_path):

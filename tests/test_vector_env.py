@@ -161,7 +161,7 @@ def test_disabled_autoreset_resets_only_the_masked_envs():
     "actions, match",
     [
         (np.array([[0.1], [np.nan]]), r"finite; envs \[1\] got \[nan\]"),
-        (np.zeros((3, 1)), r"shape \(2, 1\) or \(2,\) for num_envs=2, got shape \(3, 1\)"),
+        (np.zeros((3, 1)), r"shape \(2, 1\) or \(2,\) for 2 envs, got shape \(3, 1\)"),
         (np.array([["a"], ["b"]]), "real numbers"),
     ],
 )

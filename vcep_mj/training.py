@@ -1,7 +1,8 @@
 """The training loop and the evaluation loop, shared by every script; nothing is written to disk here.
 
-`train_episodes` trains the K agents of one `DDPG` (K = 1: a single run), agent k on `envs[k]`: each
-env step one batched forward pass acts for all K and one stacked update trains all K.
+`train_episodes` trains the K agents of one `DDPG` (K = 1: a single run), agent k on env k (of a
+vector env, `make_vector_env`, or of a list of single envs): each env step one batched forward pass
+acts for all K and one stacked update trains all K.
 `evaluate` runs deterministic episodes of one policy.
 """
 
@@ -16,25 +17,24 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from vcep_mj import ENV_ID
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG, Member
-from vcep_mj.errors import DivergedError
+from vcep_mj.errors import ConfigError, DivergedError
 from vcep_mj.layouts import shortest_path_length
+from vcep_mj.vector_env import PathPlanningVectorEnv
 
 Policy = Callable[[np.ndarray], np.ndarray]
 # Called after reset (action None, reward 0) and after every env step: (env, action, reward, info).
 StepHook = Callable[[gym.Env, np.ndarray, float, dict], None]
 
 
-def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
-    """The registered env with the run's layout, collision mode, time limit and sensors (`kwargs`
-    override any env argument, e.g. `**vcep_mj.baseline.SENSORS` for the scripted rules)."""
-    args = {
-        "layout": layout or cfg.layout,
+def env_args(cfg: Config) -> dict[str, Any]:
+    """The env arguments of a run's settings, but its layout and time limit (`PathPlanningEnv`)."""
+    return {
         "collision": cfg.collision,
-        "max_episode_steps": cfg.max_episode_steps,
         "start_noise_m": cfg.start_noise_m,
         "start_noise_yaw_deg": cfg.start_noise_yaw_deg,
         "random_spec": cfg.random_spec(),
@@ -42,10 +42,40 @@ def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
         "ray_angle_deg": cfg.ray_angle_deg,
         "previous_action": cfg.previous_action,
     }
+
+
+def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
+    """The registered env with the run's layout, collision mode, time limit and sensors (`kwargs`
+    override any env argument, e.g. `**vcep_mj.baseline.SENSORS` for the scripted rules)."""
+    args = {"layout": layout or cfg.layout, "max_episode_steps": cfg.max_episode_steps, **env_args(cfg)}
     with warnings.catch_warnings():
         # v0 with the config's sensors is what is meant here; gymnasium's "v1 exists" note is not news.
         warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
         return gym.make(ENV_ID, **{**args, **kwargs})
+
+
+def make_vector_env(cfgs: list[Config]) -> PathPlanningVectorEnv:
+    """One vector env (`gymnasium.make_vec`) with env k the training env of `cfgs[k]`: its layout and
+    time limit; every other env argument (`env_args`) must agree across the configs."""
+    args = env_args(cfgs[0])
+    for c in cfgs[1:]:
+        for name, value in env_args(c).items():
+            if value != args[name]:
+                raise ConfigError(
+                    f"the envs of one vector env must share {name}: {value!r} != {args[name]!r} "
+                    "(train such agents in separate groups, or with a list of single envs)"
+                )
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
+        vec = gym.make_vec(
+            ENV_ID,
+            num_envs=len(cfgs),
+            layout=[c.layout for c in cfgs],
+            max_episode_steps=[c.max_episode_steps for c in cfgs],
+            autoreset_mode=AutoresetMode.DISABLED,
+            **args,
+        )
+    return vec.unwrapped
 
 
 def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
@@ -85,27 +115,26 @@ def _spl(success: bool, shortest: float, actual: float) -> float:
 class _Tally:
     """What an episode adds up to, step by step (shared by `run_episode` and `train_episodes`)."""
 
-    def __init__(self, info: dict) -> None:
+    def __init__(self, position: tuple[float, float]) -> None:
         self.t0 = time.perf_counter()
-        self.prev = info["position"]
+        self.prev = position
         self.total, self.length, self.steps = 0.0, 0.0, 0
 
-    def add(self, reward: float, info: dict) -> None:
-        pos = info["position"]
-        if not info["collided"]:  # a respawn jump is not driven path
-            self.length += math.hypot(pos[0] - self.prev[0], pos[1] - self.prev[1])
-        self.prev = pos
+    def add(self, reward: float, position: tuple[float, float], collided: bool) -> None:
+        if not collided:  # a respawn jump is not driven path
+            self.length += math.hypot(position[0] - self.prev[0], position[1] - self.prev[1])
+        self.prev = position
         self.total += reward
         self.steps += 1
 
-    def stats(self, info: dict, episode: int, shortest: float = math.nan) -> EpisodeStats:
-        success = bool(info["is_success"])
+    def stats(self, success: bool, collisions: int, episode: int, shortest: float = math.nan) -> EpisodeStats:
+        success = bool(success)
         return EpisodeStats(
             episode=episode,
             steps=self.steps,
             episode_return=self.total,
             success=success,
-            collisions=int(info["collisions"]),
+            collisions=int(collisions),
             path_length_m=self.length,
             shortest_path_m=shortest,
             spl=_spl(success, shortest, self.length),
@@ -130,17 +159,17 @@ def run_episode(
     shortest = shortest_path_length(base.layout, base.arena_half_m) if spl else math.nan
     if on_step is not None:
         on_step(env, None, 0.0, info)
-    tally = _Tally(info)
+    tally = _Tally(info["position"])
     while True:
         action = act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
         if on_step is not None:
             on_step(env, action, reward, info)
-        tally.add(reward, info)
+        tally.add(reward, info["position"], info["collided"])
         obs = next_obs
         if terminated or truncated:
             break
-    return tally.stats(info, episode, shortest)
+    return tally.stats(info["is_success"], info["collisions"], episode, shortest)
 
 
 def _with_learner_stats(stats: EpisodeStats, member: Member) -> EpisodeStats:
@@ -152,16 +181,76 @@ def _with_learner_stats(stats: EpisodeStats, member: Member) -> EpisodeStats:
     return stats
 
 
+class _EnvSet:
+    """The agents' training envs behind one interface: one vector env (env k for agent k), or a
+    list of single envs. `reset(ks, seeds)` and `step(active, actions)` return per-agent arrays."""
+
+    def __init__(self, envs: gym.Env | list[gym.Env] | PathPlanningVectorEnv, k: int) -> None:
+        self.vector = envs if isinstance(envs, PathPlanningVectorEnv) else None
+        self.singles = [] if self.vector is not None else ([envs] if isinstance(envs, gym.Env) else list(envs))
+        n = self.vector.num_envs if self.vector is not None else len(self.singles)
+        if n != k:
+            raise ValueError(f"need one env per agent, got {n} envs for {k} agents")
+        self.k = k
+
+    def reset(self, ks: list[int], seeds: list[int], obs: np.ndarray) -> list[tuple[float, float]]:
+        """Reset the envs of agents `ks` with `seeds` into rows of `obs`; their start positions."""
+        if self.vector is None:
+            positions = []
+            for k, seed in zip(ks, seeds, strict=True):
+                obs[k], info = self.singles[k].reset(seed=seed)
+                positions.append(info["position"])
+            return positions
+        mask = np.zeros(self.k, dtype=bool)
+        mask[ks] = True
+        all_seeds: list[int | None] = [None] * self.k
+        for k, seed in zip(ks, seeds, strict=True):
+            all_seeds[k] = seed
+        fresh, info = self.vector.reset(seed=all_seeds, options={"reset_mask": mask})
+        obs[ks] = fresh[ks]
+        return [tuple(info["position"][k]) for k in ks]
+
+    def step(self, active: list[int], actions: np.ndarray):
+        """Step the envs of `active`: next obs, rewards, terminated, truncated, positions, collided,
+        success and collision counts, one row (or item) per active agent."""
+        if self.vector is not None:
+            idx = np.asarray(active)
+            next_obs, reward, terminated, truncated, info = self.vector.step_envs(idx, actions)
+            return (
+                next_obs,
+                reward.tolist(),
+                terminated.tolist(),
+                truncated.tolist(),
+                [tuple(p) for p in info["position"][idx].tolist()],
+                info["collided"][idx].tolist(),
+                info["is_success"][idx].tolist(),
+                info["collisions"][idx].tolist(),
+            )
+        rows = [self.singles[k].step(actions[j]) for j, k in enumerate(active)]
+        infos = [r[4] for r in rows]
+        return (
+            np.stack([r[0] for r in rows]),
+            [r[1] for r in rows],
+            [r[2] for r in rows],
+            [r[3] for r in rows],
+            [i["position"] for i in infos],
+            [i["collided"] for i in infos],
+            [i["is_success"] for i in infos],
+            [i["collisions"] for i in infos],
+        )
+
+
 def train_episodes(
-    envs: gym.Env | list[gym.Env],
+    envs: gym.Env | list[gym.Env] | PathPlanningVectorEnv,
     agent: DDPG,
     first_episode: int,
     last_episode: int,
     on_episode: Callable[[int, EpisodeStats], None] | None = None,
 ) -> None:
-    """Train the K agents of `agent` over episodes first..last, agent k on `envs[k]` (one env for
-    K = 1), in lockstep: each env step one batched forward pass acts for all K and one stacked
-    update trains all K (`DDPG.learn`).
+    """Train the K agents of `agent` over episodes first..last, agent k on env k of `envs` (a
+    `PathPlanningVectorEnv` from `make_vector_env`, a list of K single envs, or one env for K = 1),
+    in lockstep: each env step one batched forward pass acts for all K and one stacked update
+    trains all K (`DDPG.learn`). The vector env and single envs give the same numbers (tested).
 
     Agent k goes through the steps of a run alone, in the same order, with its own RNGs and buffer:
     schedule (`begin_episode`), reset with the episode's seed, act with noise, store, learn. Only
@@ -172,22 +261,21 @@ def train_episodes(
     one past `last_episode` stops acting and learning. `on_episode(k, stats)` is called at the end
     of each episode of agent k (it may evaluate or checkpoint agent k, or raise to stop).
     """
-    envs = [envs] if isinstance(envs, gym.Env) else list(envs)
-    if len(envs) != agent.k:
-        raise ValueError(f"need one env per agent, got {len(envs)} envs for {agent.k} agents")
+    env_set = _EnvSet(envs, agent.k)
     if last_episode < first_episode:
         return
     episode = [first_episode] * agent.k
     obs = np.zeros((agent.k, agent.obs_dim), dtype=np.float32)  # row k: agent k's observation
     tallies: list[_Tally] = [None] * agent.k  # type: ignore[list-item]
 
-    def start(k: int) -> None:
-        agent.begin_episode(episode[k], k)
-        obs[k], info = envs[k].reset(seed=episode_seed(agent.members[k].cfg.seed, episode[k]))
-        tallies[k] = _Tally(info)
+    def start(ks: list[int]) -> None:
+        for k in ks:
+            agent.begin_episode(episode[k], k)
+        seeds = [episode_seed(agent.members[k].cfg.seed, episode[k]) for k in ks]
+        for k, position in zip(ks, env_set.reset(ks, seeds, obs), strict=True):
+            tallies[k] = _Tally(position)
 
-    for k in range(agent.k):
-        start(k)
+    start(list(range(agent.k)))
     active = list(range(agent.k))  # the agents still training
     while active:
         actions = agent.act(obs if len(active) == agent.k else obs[active], explore=True, agents=active)
@@ -198,24 +286,27 @@ def train_episodes(
                 f"training diverged in episode {episode[k]} (seed {cfg.seed}): the policy's action is not finite; "
                 f"likely cause: learning rates too high (actor_lr {cfg.actor_lr}, critic_lr {cfg.critic_lr})"
             )
+        next_obs, rewards, terms, truncs, positions, collided, success, collisions = env_set.step(active, actions)
         ended = []
         for j, k in enumerate(active):
-            next_obs, reward, terminated, truncated, info = envs[k].step(actions[j])
-            agent.store(k, obs[k], actions[j], reward, next_obs, terminated)
-            tallies[k].add(reward, info)
-            obs[k] = next_obs
-            if terminated or truncated:
-                ended.append((k, info))
+            agent.store(k, obs[k], actions[j], rewards[j], next_obs[j], terms[j])
+            tallies[k].add(rewards[j], positions[j], collided[j])
+            obs[k] = next_obs[j]
+            if terms[j] or truncs[j]:
+                ended.append((k, success[j], collisions[j]))
         agent.learn(active)
-        for k, info in ended:
-            stats = _with_learner_stats(tallies[k].stats(info, episode[k]), agent.members[k])
+        again = []
+        for k, succeeded, count in ended:
+            stats = _with_learner_stats(tallies[k].stats(succeeded, count, episode[k]), agent.members[k])
             if on_episode is not None:
                 on_episode(k, stats)
             episode[k] += 1
             if episode[k] > last_episode:
                 active.remove(k)
             else:
-                start(k)
+                again.append(k)
+        if again:
+            start(again)
 
 
 def train_episode(env: gym.Env, agent: DDPG, episode: int) -> EpisodeStats:

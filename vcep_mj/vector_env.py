@@ -15,7 +15,7 @@ respawns and rendering (rare) go through each env's own `PathPlanningEnv` code.
 | argument          | default       | meaning                                                        |
 |-------------------|---------------|----------------------------------------------------------------|
 | `num_envs`        | 1             | K, the number of envs                                          |
-| `max_episode_steps` | 500 (the registration's) | time limit per env (truncation), >= 1          |
+| `max_episode_steps` | 500 (the registration's) | time limit (truncation), >= 1; or a list of K  |
 | `autoreset_mode`  | `NEXT_STEP`   | `gymnasium.vector.AutoresetMode` (or its value): `NEXT_STEP`    |
 |                   |               | resets a finished env on the next `step`; `SAME_STEP` at once,  |
 |                   |               | with `info["final_obs"]` / `info["final_info"]`; `DISABLED`: the |
@@ -28,7 +28,8 @@ Spaces: `single_observation_space` / `single_action_space` are the env's; `obser
 bool `(K,)`. `info` holds the env's keys batched the Gymnasium way (`info[key]` an array over envs,
 `info["_" + key]` which envs set it): `collided`, `collisions`, `ranges_m` `(K, n_rays)`,
 `goal_distance_m`, `position` `(K, 2)`, `yaw`, `layout`, `is_success`, and `reward_terms` (a dict
-of arrays; `info["_reward_terms"]` is False for envs that were reset in this call). Returned arrays are fresh every call.
+of arrays; `info["_reward_terms"]` is False for envs that were reset in this call). Returned arrays
+are fresh every call. `step_envs(index, actions)` steps only some envs (the training loop's call).
 """
 
 from __future__ import annotations
@@ -62,10 +63,12 @@ class PathPlanningVectorEnv(VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)):
-            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
-        if max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
+        limits = list(max_episode_steps) if isinstance(max_episode_steps, (list, tuple)) else [max_episode_steps]
+        for limit in limits:
+            if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+                raise ValueError(
+                    f"max_episode_steps must be an integer >= 1 or a list of them, got {max_episode_steps!r}"
+                )
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
@@ -75,8 +78,11 @@ class PathPlanningVectorEnv(VectorEnv):
         layouts = list(layout) if isinstance(layout, (list, tuple)) else [layout] * k
         if len(layouts) != k:
             raise ValueError(f"layout must be one layout or a list of num_envs={k} layouts, got {len(layouts)}")
+        if len(limits) not in (1, k):
+            raise ValueError(f"max_episode_steps must be one limit or a list of num_envs={k}, got {len(limits)}")
         self.num_envs = k
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = int(limits[0]) if len(limits) == 1 else [int(v) for v in limits]
+        self._limit = np.array(limits * (k if len(limits) == 1 else 1), dtype=np.int64)
         self.envs = [PathPlanningEnv(layout=lay, **env_kwargs) for lay in layouts]
         first = self.envs[0]
         self.render_mode = first.render_mode
@@ -131,6 +137,7 @@ class PathPlanningVectorEnv(VectorEnv):
             keep = ~mask
             obs[keep] = self._obs[keep]
         self._obs = obs
+        self._autoreset[mask] = False
         self._reset_done = True
         return obs.copy(), infos
 
@@ -182,6 +189,27 @@ class PathPlanningVectorEnv(VectorEnv):
         self._obs = obs
         return obs.copy(), reward, terminated, truncated, infos
 
+    def step_envs(self, index: np.ndarray, actions: np.ndarray):
+        """Step only the envs `index` (ascending, none of them ended since its reset) with `actions`
+        `(len(index), 1)`: the training loop's call, where agents past their budget stop stepping.
+        Returns obs, reward, terminated, truncated for those envs (rows in `index` order) and the
+        batched info over all K (set for `index`). No autoreset: reset ended envs with a reset_mask."""
+        if not self._reset_done:
+            raise gym.error.ResetNeeded("call reset() before step_envs()")
+        index = np.asarray(index, dtype=np.int64)
+        if self._autoreset[index].any():
+            raise ValueError(f"envs {index[self._autoreset[index]].tolist()} have ended: reset them first")
+        k = self.num_envs
+        full = np.zeros(k)
+        full[index] = self._check_actions(actions, len(index))
+        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        reward, terminated, truncated = np.zeros(k), np.zeros(k, dtype=bool), np.zeros(k, dtype=bool)
+        infos: dict[str, Any] = {}
+        self._step_batch(index, full[index], obs, reward, terminated, truncated, infos)
+        self._autoreset[index] = terminated[index] | truncated[index]
+        self._obs[index] = obs[index]
+        return obs[index], reward[index], terminated[index], truncated[index], infos
+
     def render(self) -> tuple[np.ndarray | None, ...] | None:
         """A frame per env (`render_mode="rgb_array"`), as `PathPlanningEnv.render` draws it."""
         if self.render_mode is None:
@@ -208,14 +236,14 @@ class PathPlanningVectorEnv(VectorEnv):
         self._goal[i] = env.layout.goal
         return obs, info
 
-    def _check_actions(self, actions: Any) -> np.ndarray:
-        """The commands `(K,)` as float64 in [-1, 1]; an array `(K, 1)` or `(K,)` of real numbers."""
+    def _check_actions(self, actions: Any, k: int | None = None) -> np.ndarray:
+        """The commands `(k,)` (default K) as float64 in [-1, 1]; an array `(k, 1)` or `(k,)` of real numbers."""
         a = np.asarray(actions)
-        k = self.num_envs
+        k = self.num_envs if k is None else k
         if a.dtype.kind not in "iuf":
             raise ValueError(f"actions must be real numbers (turn-rate commands in [-1, 1]), got dtype {a.dtype}")
         if a.shape not in ((k, 1), (k,)):
-            raise ValueError(f"actions must have shape ({k}, 1) or ({k},) for num_envs={k}, got shape {a.shape}")
+            raise ValueError(f"actions must have shape ({k}, 1) or ({k},) for {k} envs, got shape {a.shape}")
         a = a.reshape(k).astype(np.float64)
         bad = ~np.isfinite(a)
         if bad.any():
@@ -283,7 +311,7 @@ class PathPlanningVectorEnv(VectorEnv):
         self._prev_action[idx] = command
         self._elapsed[idx] += 1
         terminated[idx] = term
-        truncated[idx] = self._elapsed[idx] >= self.max_episode_steps
+        truncated[idx] = self._elapsed[idx] >= self._limit[idx]
         # The observation, as PathPlanningEnv._observe computes it.
         dx, dy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
         fx = axes[:, 0] * dx + axes[:, 1] * dy

@@ -23,7 +23,7 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
 
     from vcep_mj.checkpoint import read_file
     from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import evaluate, make_env, train_episodes
+    from vcep_mj.training import evaluate, make_env, make_vector_env, train_episodes
 
     code = code_fingerprint()  # the code that runs, read before it runs
     jobs = [Job(**d) for d in job_dicts]
@@ -33,8 +33,8 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
     cfgs = [job_config(j) for j in jobs]
     torch.set_num_threads(max(1, cfgs[0].torch_threads))
     t0 = time.perf_counter()
-    envs = [make_env(cfg) for cfg in cfgs]
-    obs_dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+    envs = make_vector_env(cfgs)
+    obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
     agent = DDPG(obs_dim, act_dim, cfgs)  # the group's agents, stacked
     for k, job in enumerate(jobs):
         if job.start_checkpoint:
