@@ -1,12 +1,14 @@
 """Env speed against its own raw physics, in one run.
 
-    python scripts/bench_env.py [--steps 20000]
+    python scripts/bench_env.py [--steps 20000] [--vector-sizes 1 10 30]
 
 Prints env steps/s (PathPlanningEnv.step with a random action, resets included) beside the raw
 physics of the same run: the time spent in the env's own `mujoco.mj_step` calls (10 substeps each,
-same model, same states), timed by wrapping `mj_step`. Their ratio is the env's overhead. Also a
-free-running `mj_step` loop on the same model for reference, and rendered frames/s at 320x240 and
-640x480 (MUJOCO_GL, default egl).
+same model, same states), timed by wrapping `mj_step`. Their ratio is the env's overhead. Then the
+vector env (`gymnasium.make_vec`) at each K: its env steps/s (summed over the K envs) beside K
+single envs made by `gymnasium.make` stepped in a Python loop, and beside its own raw physics
+(timed the same way). Also a free-running `mj_step` loop on the same model for reference, and
+rendered frames/s at 320x240 and 640x480 (MUJOCO_GL, default egl).
 """
 
 from __future__ import annotations
@@ -56,6 +58,53 @@ def bench_env(steps: int) -> tuple[float, float]:
     return plain, steps / physics[0]
 
 
+def bench_vector(k: int, steps: int) -> tuple[float, float, float]:
+    """(vector env, K single envs in a loop, the vector env's physics alone): env steps/s over all
+    K envs, `steps` env steps in all (resets included; NEXT_STEP autoreset for the vector env)."""
+    import gymnasium as gym
+
+    import vcep_mj
+    import vcep_mj.vector_env as vector_module
+
+    rounds = max(1, steps // k)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(rounds, k, 1)).astype(np.float32)
+    vec = gym.make_vec(vcep_mj.ENV_ID, num_envs=k)
+    singles = [gym.make(vcep_mj.ENV_ID) for _ in range(k)]
+
+    def run_vector() -> float:
+        vec.reset(seed=0)
+        t0 = time.perf_counter()
+        for a in actions:
+            vec.step(a)
+        return time.perf_counter() - t0
+
+    vector_s = run_vector()
+    for i, env in enumerate(singles):
+        env.reset(seed=i)
+    t0 = time.perf_counter()
+    for a in actions:
+        for i, env in enumerate(singles):
+            _, _, terminated, truncated, _ = env.step(a[i])
+            if terminated or truncated:
+                env.reset()
+    singles_s = time.perf_counter() - t0
+    physics = [0.0]
+    real_step = mujoco.mj_step
+
+    def timed_step(m, d, nstep=1):
+        t = time.perf_counter()
+        real_step(m, d, nstep=nstep)
+        physics[0] += time.perf_counter() - t
+
+    vector_module.mujoco.mj_step = timed_step
+    try:
+        run_vector()
+    finally:
+        vector_module.mujoco.mj_step = real_step
+    n = rounds * k
+    return n / vector_s, n / singles_s, n / physics[0]
+
+
 def bench_raw(steps: int) -> float:
     env = PathPlanningEnv(layout="default")
     env.reset(seed=0)
@@ -83,6 +132,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20000)
     p.add_argument("--frames", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--vector-sizes", type=int, nargs="+", default=[1, 10, 30])
     args = p.parse_args()
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}; "
@@ -95,6 +145,15 @@ def main() -> None:
     print(f"its physics alone (mj_step x10)/s: {phys_sps:8.0f}")
     print(f"env cost / its raw physics:        {phys_sps / env_sps:8.2f} x")
     print(f"free-running mj_step x10 per s:    {free_sps:8.0f}   (reference: robot pushing into a wall)")
+    print("vector env (make_vec), env steps/s summed over K envs; best of the repeats:")
+    print("    K   vector   K singles   its physics   vector/singles   vector cost / its physics")
+    for k in args.vector_sizes:
+        runs_k = [bench_vector(k, args.steps) for _ in range(args.repeats)]
+        vec_sps, single_sps, vphys_sps = (max(r[i] for r in runs_k) for i in range(3))
+        print(
+            f"  {k:3d} {vec_sps:8.0f} {single_sps:11.0f} {vphys_sps:13.0f} {vec_sps / single_sps:16.2f} x"
+            f" {vphys_sps / vec_sps:21.2f} x"
+        )
     for w, h in ((320, 240), (640, 480)):
         fps = max(bench_render(w, h, args.frames) for _ in range(args.repeats))
         print(f"rendered frames/s {w}x{h}: {fps:8.0f}   (step + render)")

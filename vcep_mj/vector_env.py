@@ -34,6 +34,7 @@ are fresh every call. `step_envs(index, actions)` steps only some envs (the trai
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -44,6 +45,7 @@ from gymnasium.vector.utils import batch_space
 from vcep_mj import MAX_EPISODE_STEPS
 from vcep_mj._mj import mujoco
 from vcep_mj.env import PathPlanningEnv
+from vcep_mj.scene import Scene
 
 __all__ = ["PathPlanningVectorEnv"]
 
@@ -103,6 +105,7 @@ class PathPlanningVectorEnv(VectorEnv):
         self._collisions = np.zeros(k, dtype=np.int64)
         self._goal = np.zeros((k, 2))
         self._autoreset = np.zeros(k, dtype=bool)
+        self._views: list[_Views] = [None] * k  # type: ignore[list-item]
         self._reset_done = False
 
     # ------------------------------------------------------------------------------ Gymnasium API
@@ -228,6 +231,8 @@ class PathPlanningVectorEnv(VectorEnv):
     def _reset_one(self, i: int, seed: int | None, options: dict[str, Any]) -> tuple[np.ndarray, dict]:
         env = self.envs[i]
         obs, info = env.reset(seed=seed, options=options or None)
+        assert env.scene is not None
+        self._views[i] = _Views.of(env.scene)  # a reset may have built a new model (another layout)
         info["position"] = np.array(info["position"])  # batched as (K, 2), as step does
         self._elapsed[i] = 0
         self._prev_distance[i] = env._prev_distance
@@ -263,23 +268,25 @@ class PathPlanningVectorEnv(VectorEnv):
         act_l, act_r = scene0.actuators
         body, frame_skip = scene0.robot_body, first.frame_skip
         n = len(idx)
-        raw = np.empty((n, self._n_rays))
-        pos = np.empty((n, 2))
-        axes = np.empty((n, 4))  # rot[0,0], rot[1,0], rot[0,1], rot[1,1]: the body's x and y axes
         touching = np.zeros(n, dtype=bool)
-        for j, env in enumerate(envs):
-            s = env.scene
-            d = s.data
-            d.ctrl[act_l] = left[j]
-            d.ctrl[act_r] = right[j]
-            mujoco.mj_step(s.model, d, nstep=frame_skip)
-            raw[j] = d.sensordata[s.range_adr]
-            pos[j] = d.xpos[body, :2]
-            axes[j] = d.xmat[body, (0, 3, 1, 4)]
-            if d.ncon:
-                g = d.contact.geom[: d.ncon]
-                robot, solid = s.robot_geom, s.solid_geom
-                touching[j] = ((robot[g[:, 0]] & solid[g[:, 1]]) | (robot[g[:, 1]] & solid[g[:, 0]])).any()
+        views = [self._views[i] for i in idx]
+        for j, v in enumerate(views):
+            v.ctrl[act_l] = left[j]
+            v.ctrl[act_r] = right[j]
+            mujoco.mj_step(v.model, v.data, nstep=frame_skip)
+            ncon = v.data.ncon
+            if ncon:
+                # Python over the few contacts (wheels and caster on the floor, mostly): a few us
+                # where NumPy's fancy indexing on such small arrays costs several times that.
+                robot, solid = v.robot, v.solid
+                for a, b in v.data.contact.geom[:ncon].tolist():
+                    if (robot[a] and solid[b]) or (robot[b] and solid[a]):
+                        touching[j] = True
+                        break
+        # One gather per quantity over the batch, from views into each env's MjData.
+        raw = np.stack([v.sensordata for v in views])[:, scene0.range_adr]
+        pos = np.stack([v.xpos for v in views])[:, :2]
+        axes = np.stack([v.xmat for v in views])[:, (0, 3, 1, 4)]  # the body's x and y axes (rot[0,0], rot[1,0], ...)
         d_max, d_min = first.d_max, first.d_min
         ranges = np.where(raw < 0, d_max, np.minimum(raw, d_max))
         goal = self._goal[idx]
@@ -358,6 +365,26 @@ class PathPlanningVectorEnv(VectorEnv):
                 full[:] = None
             full[idx] = value
             infos[key], infos[f"_{key}"] = full, mask.copy()
+
+
+@dataclass
+class _Views:
+    """One env's model and data and NumPy views into its MjData (they track its state: read once)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    ctrl: np.ndarray
+    sensordata: np.ndarray
+    xpos: np.ndarray  # the robot body's row
+    xmat: np.ndarray  # the robot body's row (9)
+    robot: list[bool]  # per geom: part of the robot
+    solid: list[bool]  # per geom: a wall or obstacle
+
+    @classmethod
+    def of(cls, scene: Scene) -> _Views:
+        d, b = scene.data, scene.robot_body
+        robot, solid = scene.robot_geom.tolist(), scene.solid_geom.tolist()
+        return cls(scene.model, d, d.ctrl, d.sensordata, d.xpos[b], d.xmat[b], robot, solid)
 
 
 def _distance(goal: np.ndarray, pos: np.ndarray) -> np.ndarray:
