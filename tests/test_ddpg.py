@@ -256,6 +256,19 @@ def test_without_the_private_torch_apis_the_reference_path_is_used(monkeypatch):
     assert np.isfinite(agent.last_losses["critic_loss"])
 
 
+def test_the_learner_sets_torchs_thread_count_unless_told_not_to():
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        DDPG(6, 1, Config(seed=0))
+        assert torch.get_num_threads() == 1  # the default torch_threads
+        torch.set_num_threads(2)
+        DDPG(6, 1, Config(seed=0, torch_threads=0))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_gradient_clipping_bounds_each_agents_step():
     from vcep_mj.ddpg import clip_rows_
 

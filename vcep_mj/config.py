@@ -177,7 +177,8 @@ class Config:
     video_height: int = 240
     """Frame height of the videos (pixels)."""
     torch_threads: int = 1
-    """torch intra-op threads (1 is fastest for small networks)."""
+    """torch intra-op threads, set by the learner (`DDPG`) when it is built: 1 is fastest for these small
+    networks and lets one process per core share a machine; 0 leaves torch's own setting alone."""
     extra: dict = field(default_factory=dict)
     """Free-form notes stored with the run."""
 

@@ -282,6 +282,12 @@ class DDPG:
     `store(k, ...)` for each, then one `learn(agents)` per env step (`vcep_mj.training` does this).
     The agents must share the network and update settings (`SHARED`); variants, seeds, capacities,
     batch sizes, noise and budgets may differ.
+
+    Threads: building a `DDPG` sets torch's intra-op thread count (process-wide,
+    `torch.set_num_threads`) to the config's `torch_threads`, 1 by default. Measured on a 2-core
+    machine: two processes each training with torch's default threads ran about 20x slower than
+    with one thread each (the threads of small matrix products fight over the cores). Set
+    `torch_threads = 0` to keep the thread count the process already has.
     """
 
     SHARED = (
@@ -308,6 +314,8 @@ class DDPG:
                     raise ConfigError(
                         f"stacked agents must share {name}: {getattr(c, name)!r} != {getattr(first, name)!r}"
                     )
+        if first.torch_threads > 0 and torch.get_num_threads() != first.torch_threads:
+            torch.set_num_threads(first.torch_threads)
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
         self.members = [Member(obs_dim, action_dim, c) for c in cfgs]
         # Agent k's networks come from its own generator, in this order, as if it were alone.

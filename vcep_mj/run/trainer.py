@@ -77,7 +77,6 @@ class Run:
         folder = run_dir if isinstance(run_dir, RunFolder) else RunFolder(run_dir)
         cfg.validate()
         folder.check_can_create(overwrite)
-        torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)  # the training env, also read for the agent's sizes
         agent = DDPG(env.observation_space.shape[0], env.action_space.shape[0], cfg)
         with _disk_errors(folder):
@@ -91,7 +90,6 @@ class Run:
         """Continue a run from its newest readable checkpoint (see the module docstring)."""
         folder = RunFolder(run_dir)
         cfg = folder.read_config()
-        torch.set_num_threads(max(1, cfg.torch_threads))
         env = make_env(cfg)
         try:
             agent, _ = folder.load_checkpoint(env.observation_space.shape[0], env.action_space.shape[0], log)

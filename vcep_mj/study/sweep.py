@@ -30,13 +30,10 @@ class SweepJob:
 
 def run_sweep_job(job: dict, out: str) -> dict:
     """Train the seeds of one configuration in lockstep; the success curve of each seed."""
-    import torch
-
     from vcep_mj.config import Config
     from vcep_mj.ddpg import DDPG
     from vcep_mj.training import evaluate, make_env, make_vector_env, train_episodes
 
-    torch.set_num_threads(1)
     cfgs = [Config.from_dict({**job["overrides"], "seed": s}) for s in job["seeds"]]
     envs = make_vector_env(cfgs)
     eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}

@@ -19,7 +19,6 @@ def run_job(job_dict: dict, study_dir: str) -> dict:
 def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
     """Train a group of jobs that differ only in seed, in lockstep, and evaluate each at its
     budgets; one result per job. Runs in a worker process."""
-    import torch
 
     from vcep_mj.checkpoint import read_file
     from vcep_mj.ddpg import DDPG
@@ -31,7 +30,6 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
     if any((j.first_episode, j.last_episode) != (first, last) for j in jobs):
         raise ValueError("a group's jobs must cover the same episodes")
     cfgs = [job_config(j) for j in jobs]
-    torch.set_num_threads(max(1, cfgs[0].torch_threads))
     t0 = time.perf_counter()
     envs = make_vector_env(cfgs)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
