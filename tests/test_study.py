@@ -193,3 +193,37 @@ def test_the_study_folder_is_locked(tmp_path):
     with StudyLock(tmp_path, notes.append):
         assert json.loads((tmp_path / "jobs" / ".lock").read_text())["pid"] == os.getpid()
     assert any("stale lock" in n for n in notes)
+
+
+def test_the_code_fingerprint_ignores_docstrings_and_comments_not_code_or_versions(tmp_path):
+    import shutil
+
+    from vcep_mj.study.plan import code_fingerprint
+
+    root = Path(__file__).resolve().parent.parent
+    shutil.copytree(root / "vcep_mj", tmp_path / "vcep_mj", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(root / "models", tmp_path / "models")
+    versions = {"mujoco": "4.0.1", "torch": "2.13.0", "numpy": "2.0", "gymnasium": "1.4.0", "machine": "x86_64"}
+    package = tmp_path / "vcep_mj"
+    base = code_fingerprint(package, versions)
+    assert code_fingerprint(package, versions) == base
+
+    def edit(path: Path, old: str, new: str) -> None:
+        text = path.read_text()
+        assert old in text
+        path.write_text(text.replace(old, new, 1))
+
+    ddpg = package / "ddpg.py"
+    edit(ddpg, '"""DDPG (Lillicrap et al. 2016)', '"""DDPG -- a reworded module docstring (Lillicrap et al. 2016)')
+    edit(ddpg, "def clip_rows_(", "# a new comment\n\n\ndef clip_rows_(")
+    edit(ddpg, '"""Scale each agent', '"""Reworded. Scale each agent')
+    scene = tmp_path / "models" / "robot.xml"
+    edit(scene, "<mujoco", "<!-- a new comment -->\n<mujoco")
+    assert code_fingerprint(package, versions) == base  # nothing that decides a number changed
+    assert code_fingerprint(package, {**versions, "torch": "2.14.0"}) != base
+    assert code_fingerprint(package, {**versions, "machine": "aarch64"}) != base
+    edit(ddpg, "(norms + 1e-6)", "(norms + 1e-7)")
+    changed = code_fingerprint(package, versions)
+    assert changed != base
+    edit(scene, 'pos="-2 -2 0.045"', 'pos="-2 -2 0.05"')
+    assert code_fingerprint(package, versions) != changed

@@ -24,9 +24,13 @@ fingerprint stored with every result; how jobs are run (local processes, Ray) is
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
+import importlib.metadata
 import json
+import platform
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +42,7 @@ PAPER_BUDGETS = (100, 500, 1000, 1500, 2000)
 _CODE_FILES = (
     "_mj.py",
     "env.py",
+    "vector_env.py",
     "scene.py",
     "layouts.py",
     "baseline.py",
@@ -50,15 +55,44 @@ _CODE_FILES = (
     "study/plan.py",
     "study/worker.py",
 )
+# What else decides the numbers (README, "Determinism"): the libraries' versions and the machine.
+_VERSIONED = ("mujoco", "torch", "numpy", "gymnasium")
 
 
-def code_fingerprint() -> str:
-    """SHA-256 over the training code and the MJCF models (stored with every job result)."""
-    package = Path(__file__).resolve().parent.parent
+def normalised_python(source: str) -> str:
+    """The code of a Python source without what cannot change a result: comments, formatting and
+    docstrings (the normalised AST, `ast.dump`)."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            first = body[0].value if body and isinstance(body[0], ast.Expr) else None
+            if isinstance(first, ast.Constant) and isinstance(first.value, str):
+                node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, annotate_fields=False, include_attributes=False)
+
+
+def normalised_xml(text: str) -> str:
+    """An MJCF file without comments and layout whitespace (canonical XML)."""
+    return ET.canonicalize(text, strip_text=True, with_comments=False)
+
+
+def code_fingerprint(package: Path | None = None, versions: dict[str, str] | None = None) -> str:
+    """SHA-256 over what decides a job's numbers, stored with every job result: the normalised code
+    of `_CODE_FILES` (a docstring or comment edit keeps it), the MJCF models without comments, the
+    versions of mujoco, torch, numpy and gymnasium, and the machine architecture."""
+    package = Path(__file__).resolve().parent.parent if package is None else Path(package)
+    if versions is None:
+        versions = {name: importlib.metadata.version(name) for name in _VERSIONED}
+        versions["machine"] = platform.machine()
     h = hashlib.sha256()
-    for path in [package / name for name in _CODE_FILES] + sorted((package.parent / "models").glob("*.xml")):
+    for path in [package / name for name in _CODE_FILES]:
         h.update(path.name.encode())
-        h.update(path.read_bytes())
+        h.update(normalised_python(path.read_text()).encode())
+    for path in sorted((package.parent / "models").glob("*.xml")):
+        h.update(path.name.encode())
+        h.update(normalised_xml(path.read_text()).encode())
+    h.update(json.dumps(versions, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
