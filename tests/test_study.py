@@ -29,13 +29,25 @@ def test_plan_shares_prefixes():
     assert total == 2000 + 2000 + (100 + 500 + 1000 + 1500 + 2000) // 2
 
 
-def test_group_jobs_groups_seeds_of_the_same_job():
+def test_group_jobs_groups_jobs_of_the_same_episodes_whatever_their_variant():
     jobs = plan(["nature", "other", "vcep"], [0, 1, 2], [4, 8], {}, Path("s"))
-    groups = group_jobs(jobs, 2)
-    assert sorted(len(g) for g in groups) == [1] * 4 + [2] * 4  # 4 kinds of job, 3 seeds each
+    groups = group_jobs(jobs, 4)
+    # the 6 chains (nature and vcep, episodes 1..8) in groups of 4 and 2; each budget's 3 branches in one
+    assert sorted(len(g) for g in groups) == [2, 3, 3, 4]
     for g in groups:
-        assert len({(j.variant, j.first_episode, j.last_episode) for j in g}) == 1
+        assert len({(j.first_episode, j.last_episode) for j in g}) == 1
+    assert {j.variant for j in groups[0]} == {"nature", "vcep"}
     assert sorted(j.job_id for g in groups for j in g) == sorted(j.job_id for j in jobs)
+
+
+def test_a_group_of_mixed_variants_equals_each_job_alone(tmp_path):
+    jobs = plan(["nature", "vcep"], [0, 1], [5], {**TINY, "buffer_c0": 60}, tmp_path)
+    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None, group_size=4)
+    assert not errors and len(results["vcep_seed1"]["group"]) == 4
+    for job in jobs:
+        alone = run_job(dataclasses.asdict(job), str(tmp_path / "alone"))
+        assert results[job.job_id]["curve"] == alone["curve"], job.job_id
+        assert results[job.job_id]["evals"] == alone["evals"], job.job_id
 
 
 def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):

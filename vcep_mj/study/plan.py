@@ -11,9 +11,10 @@ Per seed that is 2 max(B) + sum(B)/2 training episodes (nature and vcep chains o
 and the second halves of the `other` runs), instead of 3 sum(B) when every run starts from scratch:
 6,550 instead of 15,300 for the paper's budgets.
 
-Jobs that differ only in their seed run as one group in one worker process (`group_jobs`): the
-group's agents are one stacked `DDPG` that steps their envs together, one batched forward pass and
-one stacked update per env step (`vcep_mj.training.train_episodes`). On the default 64-64 networks
+Jobs that train the same episodes (whatever their variant and seed) run as one group in one worker
+process (`group_jobs`): the group's agents are one stacked `DDPG` that steps their envs together (one
+vector env), one batched forward pass and one stacked update per env step
+(`vcep_mj.training.train_episodes`). On the default 64-64 networks
 that is 1.77x the throughput of one seed at a time (`scripts/bench_lockstep.py`, README), and each
 agent computes exactly what it would alone: `tests/test_training.py` checks that bit for bit.
 
@@ -25,7 +26,6 @@ fingerprint stored with every result; how jobs are run (local processes, Ray) is
 from __future__ import annotations
 
 import ast
-import dataclasses
 import hashlib
 import importlib.metadata
 import json
@@ -173,13 +173,16 @@ def job_config(job: Job) -> Config:
 
 
 def group_jobs(jobs: list[Job], size: int) -> list[list[Job]]:
-    """Jobs that differ only in their seed, in groups of at most `size`: each group trains in one
-    process, its agents in lockstep (`vcep_mj.training.train_episodes`)."""
+    """Jobs that train the same episodes under the same study settings, in groups of at most
+    `size`: each group trains in one process, its agents stacked in lockstep
+    (`vcep_mj.training.train_episodes`). Their variants and seeds may differ: the variants differ
+    only in their replay buffers, which each agent keeps for itself, so nature and vcep chains of a
+    seed range share one group (as do the `other` branches of one budget)."""
     if int(size) != size or size < 1:
         raise ValueError(f"group size must be an integer >= 1, got {size!r}")
     kinds: dict[str, list[Job]] = {}
     for job in jobs:
-        key = {k: v for k, v in dataclasses.asdict(job).items() if k not in ("job_id", "seed", "start_checkpoint")}
+        key = {"episodes": [job.first_episode, job.last_episode], "config": job.config}
         kinds.setdefault(json.dumps(key, sort_keys=True), []).append(job)
     return [same[i : i + size] for same in kinds.values() for i in range(0, len(same), size)]
 

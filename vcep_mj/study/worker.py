@@ -17,8 +17,8 @@ def run_job(job_dict: dict, study_dir: str) -> dict:
 
 
 def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
-    """Train a group of jobs that differ only in seed, in lockstep, and evaluate each at its
-    budgets; one result per job. Runs in a worker process."""
+    """Train a group of jobs over the same episodes (variants and seeds may differ), in lockstep,
+    and evaluate each at its budgets; one result per job. Runs in a worker process."""
 
     from vcep_mj.checkpoint import read_file
     from vcep_mj.ddpg import DDPG
@@ -63,7 +63,7 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
                 layout: evaluate(e, policy, cfgs[k].eval_episodes, cfgs[k].seed) for layout, e in eval_envs.items()
             }
 
-    label = jobs[0].job_id if len(jobs) == 1 else f"{jobs[0].job_id} and {len(jobs) - 1} more seeds"
+    label = jobs[0].job_id if len(jobs) == 1 else f"{jobs[0].job_id} and {len(jobs) - 1} more jobs"
 
     def on_episode_with_progress(k: int, s) -> None:
         on_episode(k, s)
