@@ -52,6 +52,9 @@ STABILITY = {
     "actor_lr1e-4": {"actor_lr": 1e-4},
     "clip1": {"max_grad_norm": 1.0},
     "noise_floor0.1": {"noise_min_std": 0.1},
+    # What the policy sees (PathPlanning-v1's sensors): side rays see the box corners it clips.
+    "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
+    "rays9_prev_smooth": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "target_noise": 0.2},
 }
 SWEEPS = {
     # name: (base overrides, rows, episodes, evaluation episodes, default out folder)
