@@ -42,6 +42,17 @@ OBSERVATIONS = {
     "rays9": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": False},
     "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
 }
+# The learner of the ablation: the `tuned` preset as it was when the ablation ran (written out, so
+# that a later change of the preset does not orphan these jobs); its rows differ only in what the
+# policy sees. A row whose settings equal the current `generalise` job's is read from that job.
+ABLATION_BASE = {
+    "variant": "nature",
+    "gamma": 0.99,
+    "buffer_c0": 20000,
+    "random_blocked_share": 0.5,
+    "random_heading": True,
+    "random_walls": [0, 2],
+}
 
 
 def ablation_section(results: dict[str, dict]) -> list[str]:
@@ -56,15 +67,16 @@ def ablation_section(results: dict[str, dict]) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in OBSERVATIONS:
-        if f"ablation_{name}" not in results:
+        r = results.get(f"ablation_{name}")
+        if r is None:
             continue
-        r = results[f"ablation_{name}"]
         final = [ev[-1] for ev in r["evals"]]
         val = [f["random"] for f in final]
         suite = [float(np.mean([f[lay] for lay in HELDOUT_SUITE])) for f in final]
         args = ", ".join(f"{k}={v}" for k, v in OBSERVATIONS[name].items())
+        where = " (the `generalise` job)" if r["job"]["name"] == "generalise" else ""
         lines.append(
-            f"| {name} | {args} | {len(final)} | {np.mean(val):.2f} | {np.mean(suite):.2f} | "
+            f"| {name}{where} | {args} | {len(final)} | {np.mean(val):.2f} | {np.mean(suite):.2f} | "
             f"{np.mean([f['default'] for f in final]):.2f} | {' '.join(f'{v:.2f}' for v in val)} | "
             f"{' '.join(f'{v:.2f}' for v in suite)} | {r['wall_s']:.0f} |"
         )
@@ -159,21 +171,36 @@ def generalise_section(result: dict, base: dict[str, float]) -> list[str]:
 
 
 def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
-    """The jobs of each goal (and of the ablation), with the `tuned` preset as it is now."""
+    """The jobs of each goal (with the `tuned` preset as it is now) and of the ablation."""
     tuned = build_config("tuned").to_dict()
     stable = {"episodes": 100 if quick else 1000, "eval_every": 50, "eval_episodes": 20, "eval_layouts": ["default"]}
     episodes = 200 if quick else 2000
+    # Evaluated on the held-out suite (measured) and on `random` (validation: what the ablation chooses by).
     generalise = {"layout": "random", "episodes": episodes, "eval_every": episodes, "eval_episodes": 20}
-    ablation = {**generalise, "eval_layouts": ["random", *HELDOUT_SUITE]}
-    generalise["eval_layouts"] = list(HELDOUT_SUITE)
+    generalise["eval_layouts"] = ["random", *HELDOUT_SUITE]
+    ablation_base = build_config(**ABLATION_BASE).to_dict()
     return {
         "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
         "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise)],
         "ablation": [
-            SweepJob(f"ablation_{name}", {**tuned, **ablation, **sensors, "video": False}, seeds[:3], sensors)
+            SweepJob(f"ablation_{name}", {**ablation_base, **generalise, **sensors, "video": False}, seeds[:3], sensors)
             for name, sensors in OBSERVATIONS.items()
         ],
     }
+
+
+def ablation_rows(jobs: dict[str, list[SweepJob]], results: dict[str, dict]) -> dict[str, dict]:
+    """The ablation's results by row; a row not run as its own job whose settings are the
+    `generalise` job's (the tuned preset's sensors) is that job, its seeds cut to the ablation's."""
+    gen_job, rows = jobs["generalise"][0], {}
+    for job in jobs["ablation"]:
+        if job.name in results:
+            rows[job.name] = results[job.name]
+        elif gen_job.name in results and job.overrides == gen_job.overrides:
+            r = results[gen_job.name]
+            n = len(job.seeds)
+            rows[job.name] = {**r, "evals": r["evals"][:n], "job": {**r["job"], "name": "generalise"}}
+    return rows
 
 
 def main() -> int:
@@ -188,6 +215,8 @@ def main() -> int:
     seeds = list(range(2 if args.quick else args.seeds))
     jobs = all_jobs(args.quick, seeds)
     run = jobs["stable"] + jobs["generalise"] if args.goal == "both" else jobs[args.goal]
+    if args.goal == "ablation":  # a row with the tuned sensors is the generalise job: not run twice
+        run = [j for j in run if j.overrides != jobs["generalise"][0].overrides]
     t0 = time.perf_counter()
     run_sweep(run, args.out, workers=args.workers)
     # The report has a section for every job of the current definitions found on disk.
@@ -209,8 +238,9 @@ def main() -> int:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
     if "generalise" in results:
         lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds))
-    if any(name.startswith("ablation_") for name in results):
-        lines += ablation_section(results)
+    rows = ablation_rows(jobs, results)
+    if rows:
+        lines += ablation_section(rows)
     atomic_write_text(args.report, "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

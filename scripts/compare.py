@@ -1,12 +1,15 @@
-"""The paper's comparison, reproduced with many seeds: DDPG-nature, DDPG-other and DDPG-vcep at
-100, 500, 1000, 1500 and 2000 training episodes, 10 seeds, confidence intervals.
+"""The replay-capacity studies, with many seeds and confidence intervals. A study is a TOML file
+(`vcep_mj/study/definitions/`: `paper`, the paper's comparison of DDPG-nature, -other and -vcep at
+100 to 2000 episodes with 10 seeds, the default; `tuned`; `generalise`; or your own file, see
+`vcep_mj.study.definition`); flags override its seeds, budgets and variants.
 
-    python scripts/compare.py                               # the full default study
+    python scripts/compare.py                               # the paper study
+    python scripts/compare.py --study tuned                 # another shipped study (or a .toml path)
     python scripts/compare.py --quick                       # a tiny study in a couple of minutes
-    python scripts/compare.py --seeds 5 --budgets 100 500   # a smaller one
+    python scripts/compare.py --seeds 5 --budgets 100 500   # a smaller paper study
     python scripts/compare.py --backend ray --address HEAD:6379
 
-Writes into the study folder (default `studies/default`, `studies/quick` with --quick): one figure
+Writes into the study folder (default `studies/<study>`, `studies/quick` with --quick): one figure
 per budget (reward per episode, smoothed, mean and 95% t-interval over seeds), a capacity figure,
 `results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
 CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
@@ -29,8 +32,6 @@ from vcep_mj.buffer import VARIANTS
 from vcep_mj.cli import ArgumentParser, fail
 from vcep_mj.errors import VcepError
 from vcep_mj.study import (
-    EVAL_LAYOUTS,
-    PAPER_BUDGETS,
     LocalBackend,
     RayBackend,
     load_done,
@@ -39,6 +40,7 @@ from vcep_mj.study import (
     run_study,
     write_report,
 )
+from vcep_mj.study.definition import load_study, study_names, with_changes
 
 QUICK = {
     "seeds": 2,
@@ -58,11 +60,12 @@ def _run(args, out: Path, jobs: list, backend) -> tuple[dict, dict]:
 
 def main() -> int:
     p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=10, help="seeds per variant and budget (default: 10)")
+    p.add_argument("--study", default="paper", help=f"a shipped study {study_names()} or a study .toml file")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per variant and budget (default: the study's)")
     p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--budgets", type=int, nargs="+", default=list(PAPER_BUDGETS))
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/default or studies/quick)")
+    p.add_argument("--budgets", type=int, nargs="+", default=None, help="(default: the study's)")
+    p.add_argument("--variants", nargs="+", default=None, choices=list(VARIANTS), help="(default: the study's)")
+    p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/<study> or studies/quick)")
     p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
     p.add_argument("--quick", action="store_true", help="two seeds, budgets 6 and 12, short episodes, C0 = 200")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
@@ -74,17 +77,25 @@ def main() -> int:
     p.add_argument("--bootstrap-reps", type=int, default=2000)
     p.add_argument("--report-only", action="store_true", help="run nothing; report the jobs already done")
     args = p.parse_args()
-    overrides = {"eval_layouts": list(EVAL_LAYOUTS), "eval_episodes": 10, "video": False}
+    try:
+        study = load_study(args.study)
+    except VcepError as err:
+        fail(str(err))
     if args.quick:
         args.seeds, args.budgets = QUICK["seeds"], QUICK["budgets"]
-        overrides.update(QUICK["overrides"])
-    if any(b < 1 for b in args.budgets) or args.seeds < 1:
+        study = with_changes(study, overrides={**study.overrides, **QUICK["overrides"]})
+    if any(b < 1 for b in args.budgets or []) or (args.seeds is not None and args.seeds < 1):
         print(f"error: budgets and --seeds must be >= 1, got {args.budgets} and {args.seeds}", file=sys.stderr)
         return 2
-    out = args.out or Path("studies") / ("quick" if args.quick else "default")
+    seeds = list(study.seeds) if args.seeds is None else list(range(args.first_seed, args.first_seed + args.seeds))
+    budgets = sorted(set(args.budgets or study.budgets))
+    args.variants = args.variants or list(study.variants)
+    try:
+        overrides = study.run_overrides()
+    except VcepError as err:
+        fail(str(err))
+    out = args.out or Path("studies") / ("quick" if args.quick else study.name)
     out.mkdir(parents=True, exist_ok=True)
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    budgets = sorted(set(args.budgets))
     jobs = plan(args.variants, seeds, budgets, overrides, out)
     n_episodes = sum(j.last_episode - j.first_episode + 1 for j in jobs)
     print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
@@ -119,6 +130,7 @@ def main() -> int:
         command=command,
         reps=args.bootstrap_reps,
         report_path=args.report,
+        title=study.description or study.name,
     )
     print(report)
     if args.report:

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from vcep_mj.study import Job, LocalBackend, checkpoint_path, group_jobs, plan, run_job, run_study
 from vcep_mj.study.results import assemble
@@ -239,3 +240,45 @@ def test_the_code_fingerprint_ignores_docstrings_and_comments_not_code_or_versio
     assert changed != base
     edit(scene, 'pos="-2 -2 0.045"', 'pos="-2 -2 0.05"')
     assert code_fingerprint(package, versions) != changed
+
+
+def test_shipped_study_files_load():
+    from vcep_mj.layouts import HELDOUT_SUITE
+    from vcep_mj.study.definition import load_study, study_names
+
+    assert {"paper", "tuned", "generalise"} <= set(study_names())
+    paper = load_study("paper")
+    assert paper.budgets == (100, 500, 1000, 1500, 2000) and paper.seeds == tuple(range(10))
+    o = paper.run_overrides()
+    assert (o["gamma"], o["buffer_c0"], o["capacity_gamma"], o["layout"]) == (0.9, 2000, 0.9, "default")
+    tuned = load_study("tuned").run_overrides()
+    assert (tuned["gamma"], tuned["buffer_c0"], tuned["capacity_gamma"]) == (0.99, 2000, 0.9)
+    gen = load_study("generalise")
+    assert gen.training_layout() == "random" and gen.evaluation_layouts() == tuple(HELDOUT_SUITE)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('preset = "paper"\nbudgets = [10]\nseeds = 2\nbudget = 3\n', r"unknown keys \['budget'\]; allowed"),
+        ('preset = "fancy"\nbudgets = [10]\nseeds = 2\n', r"unknown preset 'fancy'; allowed: \["),
+        ('preset = "paper"\nbudgets = [10]\nseeds = []\n', "seeds must be a number >= 1 or a non-empty list"),
+        ('preset = "paper"\nbudgets = [0]\nseeds = 2\n', "budgets must be a non-empty list of integers >= 1"),
+        ('preset = "paper"\nbudgets = [10]\n', "lacks 'seeds'"),
+        ('preset = "paper"\nbudgets = [10]\nseeds = 2\nvariants = ["fifo"]\n', "variants must be"),
+        ('preset = "paper"\nbudgets = [10]\nseeds = 2\n[overrides]\ngamma = 1.5\n', "gamma must be"),
+        ('preset = "paper"\nbudgets = [10]\nseeds = 2\nlayout = "nowhere"\n', "unknown layout 'nowhere'"),
+        ("preset = = 1\n", "is not valid TOML"),
+    ],
+)
+def test_a_bad_study_file_is_one_line_error(tmp_path, text, match):
+    from vcep_mj.errors import ConfigError
+    from vcep_mj.study.definition import load_study
+
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match) as err:
+        load_study(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+    with pytest.raises(ConfigError, match="unknown study 'nope'"):
+        load_study("nope")
