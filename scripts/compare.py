@@ -45,6 +45,7 @@ from vcep_mj.study.definition import load_study, study_names, with_changes
 QUICK = {
     "seeds": 2,
     "budgets": [6, 12],
+    "curve_every": 3,
     # C0 = 200 so that the capacity matters within a few short episodes.
     "overrides": {"max_episode_steps": 60, "learning_starts": 100, "eval_episodes": 2, "buffer_c0": 200},
 }
@@ -83,7 +84,9 @@ def main() -> int:
         fail(str(err))
     if args.quick:
         args.seeds, args.budgets = QUICK["seeds"], QUICK["budgets"]
-        study = with_changes(study, overrides={**study.overrides, **QUICK["overrides"]})
+        study = with_changes(
+            study, overrides={**study.overrides, **QUICK["overrides"]}, curve_every=QUICK["curve_every"]
+        )
     if any(b < 1 for b in args.budgets or []) or (args.seeds is not None and args.seeds < 1):
         print(f"error: budgets and --seeds must be >= 1, got {args.budgets} and {args.seeds}", file=sys.stderr)
         return 2
@@ -96,7 +99,7 @@ def main() -> int:
         fail(str(err))
     out = args.out or Path("studies") / ("quick" if args.quick else study.name)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = plan(args.variants, seeds, budgets, overrides, out)
+    jobs = plan(args.variants, seeds, budgets, overrides, out, curve_every=study.curve_every)
     n_episodes = sum(j.last_episode - j.first_episode + 1 for j in jobs)
     print(f"{len(jobs)} jobs, {n_episodes} training episodes in all, into {out}")
     backend = RayBackend(args.address) if args.backend == "ray" else LocalBackend(args.workers)

@@ -53,7 +53,7 @@ def test_a_group_of_mixed_variants_equals_each_job_alone(tmp_path):
 
 def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
     # Two seeds in lockstep groups: the branch of each seed equals that seed's run from scratch, alone.
-    jobs = plan(["nature", "other"], [0, 1], [6], TINY, tmp_path)
+    jobs = plan(["nature", "other"], [0, 1], [6], TINY, tmp_path, curve_every=2)
     for seed in (0, 1):  # left by an older study: must not start the branches before nature rewrites them
         stale = checkpoint_path(tmp_path, "nature", seed, 3)
         stale.parent.mkdir(parents=True, exist_ok=True)
@@ -62,8 +62,11 @@ def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
     assert not errors and results["nature_seed0"]["group"] == ["nature_seed0", "nature_seed1"]
     branched = assemble(results, ["other"], [0, 1], [6])["other/6"]
     for i, seed in enumerate((0, 1)):
-        scratch_job = Job("other_scratch", "other", seed, 1, 6, [6], budget=6, config=TINY)
+        scratch_job = Job("other_scratch", "other", seed, 1, 6, [6], budget=6, config=TINY, curve_at=[2, 4, 6])
         scratch = run_job(dataclasses.asdict(scratch_job), str(tmp_path))
+        # the success curve of the branch: its chain's evaluation before the switch, then its own
+        assert branched["success_curve"][i] == {int(e): v["success_rate"] for e, v in scratch["curve_evals"].items()}
+        assert sorted(branched["success_curve"][i]) == [2, 4, 6]
         np.testing.assert_array_equal(branched["returns"][i], scratch["curve"]["return"])
         np.testing.assert_array_equal(branched["capacity"][i], scratch["curve"]["capacity"])
         assert branched["capacity"][i].tolist() == [100, 100, 100, 200, 200, 200]
@@ -94,7 +97,7 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    for name in ("reward_6.png", "reward_12.png", "capacity.png", "results.md", "results.csv"):
+    for name in ("reward_6.png", "reward_12.png", "capacity.png", "profile_12.png", "results.md", "results.csv"):
         assert (out / name).stat().st_size > 0, name
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
@@ -106,6 +109,7 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     # Started again, the study does no work twice.
     assert "Reward during training (the paper's measure)" in report and "Computed by:" in report
     assert {"train_reward", "p_vcep_better_train"} <= set(rows[0])
+    assert "success, last 20% of training" in report and "The steadier measure" in report
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
     # Only the invocation that computed jobs is recorded, and the second report still names it.

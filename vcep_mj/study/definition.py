@@ -12,6 +12,8 @@ A study file (shipped ones in `vcep_mj/study/definitions/`, or any path) holds:
 | `layout`        | training layout (a name, `random`, or a layout file)            | the preset's            |
 | `eval_layouts`  | layouts of the final evaluations (`"heldout_suite"`: the suite) | the preset's            |
 | `eval_episodes` | deterministic episodes per layout and evaluation                | 10                      |
+| `curve_every`   | also evaluate on the training layout every N episodes (the      | 50                      |
+|                 | steadier measures: last 20% of training, area under the curve)  |                         |
 | `[overrides]`   | any other `Config` fields, over the preset                      | none                    |
 
 `load_study(name_or_path)` reads and checks one (a one-line `ConfigError` for a missing file, bad
@@ -63,6 +65,7 @@ class StudyDefinition:
     layout: str | None = None
     eval_layouts: tuple[str, ...] | None = None
     eval_episodes: int = 10
+    curve_every: int = 50
     overrides: dict = field(default_factory=dict)
 
     def run_overrides(self) -> dict:
@@ -121,6 +124,9 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
     variants = values.get("variants", list(VARIANTS))
     if not isinstance(variants, list) or not variants or not set(variants) <= set(VARIANTS):
         raise ConfigError(f"{where}: variants must be a non-empty list of {list(VARIANTS)}, got {variants!r}")
+    curve_every = values.get("curve_every", 50)
+    if not _natural(curve_every, 0):
+        raise ConfigError(f"{where}: curve_every must be an integer >= 0 (0: no curve), got {curve_every!r}")
     overrides = values.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}: [overrides] must be a table of Config fields")
@@ -137,6 +143,7 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
         layout=values.get("layout"),
         eval_layouts=tuple(eval_layouts) if eval_layouts is not None else None,
         eval_episodes=values.get("eval_episodes", 10),
+        curve_every=curve_every,
         overrides=overrides,
     )
     try:

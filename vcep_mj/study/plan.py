@@ -113,14 +113,29 @@ class Job:
     start_checkpoint: str | None = None  # branch: the nature checkpoint after first_episode - 1
     budget: int | None = None  # branch: its budget (sets the switch episode)
     config: dict = field(default_factory=dict)  # Config overrides shared by the study
+    curve_at: list[int] = field(default_factory=list)  # evaluations on the training layout only
 
 
-def plan(variants: list[str], seeds: list[int], budgets: list[int], overrides: dict, study_dir: Path) -> list[Job]:
-    """The jobs of a study; `other` jobs depend on the `nature` chain of their seed."""
+def plan(
+    variants: list[str],
+    seeds: list[int],
+    budgets: list[int],
+    overrides: dict,
+    study_dir: Path,
+    curve_every: int = 0,
+) -> list[Job]:
+    """The jobs of a study; `other` jobs depend on the `nature` chain of their seed. With
+    `curve_every`, every job also evaluates on the training layout every that many episodes (the
+    success curve behind the steadier measures of the report); a branch does so for its own
+    episodes, its chain for the ones before the switch."""
     budgets = sorted(set(budgets))
     top = budgets[-1]
     jobs = []
     need_nature = "nature" in variants or "other" in variants
+
+    def curve(first: int, last: int) -> list[int]:
+        return [e for e in range(curve_every, last + 1, curve_every) if e >= first] if curve_every else []
+
     for seed in seeds:
         if need_nature:
             branch_points = sorted({b // 2 for b in budgets if b // 2 >= 1}) if "other" in variants else []
@@ -134,25 +149,30 @@ def plan(variants: list[str], seeds: list[int], budgets: list[int], overrides: d
                     budgets if "nature" in variants else [],
                     checkpoint_at=branch_points,
                     config=overrides,
+                    curve_at=curve(1, top),
                 )
             )
         if "vcep" in variants:
-            jobs.append(Job(f"vcep_seed{seed}", "vcep", seed, 1, top, budgets, config=overrides))
+            jobs.append(
+                Job(f"vcep_seed{seed}", "vcep", seed, 1, top, budgets, config=overrides, curve_at=curve(1, top))
+            )
         if "other" in variants:
             for b in budgets:
                 half = b // 2
                 start = None if half < 1 else str(checkpoint_path(study_dir, "nature", seed, half))
+                first = half + 1 if start else 1
                 jobs.append(
                     Job(
                         f"other_b{b}_seed{seed}",
                         "other",
                         seed,
-                        half + 1 if start else 1,
+                        first,
                         b,
                         [b],
                         start_checkpoint=start,
                         budget=b,
                         config=overrides,
+                        curve_at=curve(first, b),
                     )
                 )
     return jobs

@@ -20,7 +20,7 @@ import numpy as np
 
 from vcep_mj.fileio import append_line, atomic_write_text
 from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint
-from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix
+from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix, steady_scores
 from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
 
 COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
@@ -69,6 +69,55 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
     plt.close(fig)
     paths.append(path)
     return paths
+
+
+def profile_figure(data: dict, variants: list[str], budget: int, layouts: tuple[str, ...], out: Path) -> Path | None:
+    """A performance profile (Agarwal et al. 2021, rliable): for each success threshold tau, the
+    fraction of runs (seed x layout) whose final success rate exceeds tau, per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    taus = np.linspace(0.0, 1.0, 101)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    drawn = False
+    for v in variants:
+        evals = data[f"{v}/{budget}"]["evals"]
+        if not evals:
+            continue
+        scores = score_matrix(evals, layouts, "success_rate").ravel()
+        ax.plot(taus, [(scores > t).mean() for t in taus], color=COLORS[v], label=f"DDPG-{v} ({len(scores)} runs)")
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("success rate threshold tau")
+    ax.set_ylabel("fraction of runs with success > tau")
+    ax.set_title(f"Performance profile after {budget} episodes ({len(layouts)} layouts)")
+    ax.legend()
+    fig.tight_layout()
+    path = out / f"profile_{budget}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> list[str]:
+    """The steadier measures per variant and budget: success over the last 20% of the budget's
+    curve evaluations, and the area under the success curve (IQM over seeds, 95% CIs)."""
+    lines = [
+        "| variant | budget | seeds | success, last 20% of training | area under the success curve |",
+        "|---|---|---|---|---|",
+    ]
+    for b in budgets:
+        for v in variants:
+            last, auc = steady_scores(data, f"{v}/{b}", b)
+            if not len(last):
+                continue
+            cells = [fmt_ci(*stratified_bootstrap_ci(x, iqm, reps=reps)) for x in (last, auc)]
+            lines.append(f"| DDPG-{v} | {b} | {len(last)} | {cells[0]} | {cells[1]} |")
+    return lines if len(lines) > 2 else []
 
 
 def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
@@ -288,6 +337,8 @@ def write_report(
 
     data = assemble(results, variants, seeds, budgets)
     figs = figures(data, variants, budgets, out)
+    profile = profile_figure(data, variants, max(budgets), tuple(overrides.get("eval_layouts", EVAL_LAYOUTS)), out)
+    figs += [profile] if profile is not None else []
     train_layout = overrides.get("layout", "default")
     eval_layouts = tuple(overrides.get("eval_layouts", EVAL_LAYOUTS))
     trained_on = tuple(lay for lay in eval_layouts if lay == train_layout)
@@ -339,7 +390,18 @@ def write_report(
     lines += verdict(data, budgets, lambda v, b: training_reward(data, v, b), reps) or none
     lines += ["", "What was learned: return of the final deterministic evaluation.", ""]
     lines += verdict(data, budgets, eval_return, reps) or none
+    steady = steady_table(data, variants, budgets, reps)
+    if steady:
+        lines += [
+            "",
+            "The steadier measure: success on the training layout over the last 20% of the budget (the mean "
+            "of the evaluations there), not one snapshot.",
+            "",
+        ]
+        lines += verdict(data, budgets, lambda v, b: steady_scores(data, f"{v}/{b}", b)[0], reps) or none
     lines += ["", "## Reward during training (the paper's measure)", ""] + md_curve
+    if steady:
+        lines += ["", "## Steadier measures: success over training on the training layout", ""] + steady
     if trained_on:
         lines += ["", f"## Training layout (`{train_layout}`), final deterministic evaluation", ""] + md_train
     lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held

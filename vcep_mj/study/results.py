@@ -12,7 +12,7 @@ def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], bu
     out: dict[str, dict] = {}
     for variant in variants:
         for b in sorted(budgets):
-            curves, capacities, evals = [], [], []
+            curves, capacities, evals, success_curves = [], [], [], []
             for seed in seeds:
                 if variant == "other":
                     branch = results.get(f"other_b{b}_seed{seed}")
@@ -23,17 +23,44 @@ def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], bu
                     ret = (chain["curve"]["return"][:prefix] if prefix else []) + branch["curve"]["return"]
                     cap = (chain["curve"]["capacity"][:prefix] if prefix else []) + branch["curve"]["capacity"]
                     ev = branch["evals"][str(b)]
+                    points = {**(_curve(chain, prefix) if prefix else {}), **_curve(branch, b)}
                 else:
                     chain = results.get(f"{variant}_seed{seed}")
                     if chain is None:
                         continue
                     ret, cap = chain["curve"]["return"][:b], chain["curve"]["capacity"][:b]
                     ev = chain["evals"][str(b)]
+                    points = _curve(chain, b)
                 curves.append(ret)
+                success_curves.append(points)
                 capacities.append(cap)
                 evals.append({"seed": seed, **ev})
-            out[f"{variant}/{b}"] = {"returns": np.array(curves), "capacity": np.array(capacities), "evals": evals}
+            out[f"{variant}/{b}"] = {
+                "returns": np.array(curves),
+                "capacity": np.array(capacities),
+                "evals": evals,
+                "success_curve": success_curves,  # per seed: {episode: success rate on the training layout}
+            }
     return out
+
+
+def _curve(result: dict, last: int) -> dict[int, float]:
+    """A job's success on the training layout at its curve evaluations up to episode `last`."""
+    return {int(e): s["success_rate"] for e, s in result.get("curve_evals", {}).items() if int(e) <= last}
+
+
+def steady_scores(data: dict, key: str, budget: int, tail: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Per seed `(seeds, 1)`: the mean success of the evaluations in the last `tail` of the budget
+    (episode > (1 - tail) budget), and the area under the success curve (the mean of all its
+    evaluations up to the budget). Empty when the study ran no curve evaluations."""
+    last, auc = [], []
+    for points in data[key]["success_curve"]:
+        if not points:
+            continue
+        tail_points = [v for e, v in points.items() if e > (1 - tail) * budget] or [points[max(points)]]
+        last.append(float(np.mean(tail_points)))
+        auc.append(float(np.mean(list(points.values()))))
+    return np.array(last).reshape(-1, 1), np.array(auc).reshape(-1, 1)
 
 
 METRICS = ("success_rate", "return", "collisions", "spl")

@@ -44,6 +44,8 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
                 )
     # Evaluation resets every episode from its own seed, so the group can share these envs.
     eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
+    curve_env = make_env(cfgs[0]) if any(j.curve_at for j in jobs) else None  # the training layout
+    curve_evals: list[dict[str, dict]] = [{} for _ in jobs]
     keys = ("episode", "return", "success", "collisions", "capacity", "steps")
     curves: list[dict[str, list]] = [{key: [] for key in keys} for _ in jobs]
     evals: list[dict[str, dict]] = [{} for _ in jobs]
@@ -57,6 +59,9 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
             path = checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
             path.parent.mkdir(parents=True, exist_ok=True)
             agent.save(path, k=k)
+        if s.episode in job.curve_at:
+            assert curve_env is not None
+            curve_evals[k][str(s.episode)] = evaluate(curve_env, agent.policy(k), cfgs[k].eval_episodes, cfgs[k].seed)
         if s.episode in job.eval_at:
             policy = agent.policy(k)
             evals[k][str(s.episode)] = {
@@ -79,6 +84,7 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
             "code": code,
             "curve": curves[k],
             "evals": evals[k],
+            "curve_evals": curve_evals[k],
             "wall_s": wall,  # the group's: its jobs ran together
             "group": ids,
             "env_steps": int(sum(curves[k]["steps"])),
