@@ -40,7 +40,7 @@ from vcep_mj.study import (
     run_study,
     write_report,
 )
-from vcep_mj.study.definition import load_study, study_names, with_changes
+from vcep_mj.study.definition import is_variant, load_study, study_names, with_changes
 
 QUICK = {
     "seeds": 2,
@@ -65,7 +65,7 @@ def main() -> int:
     p.add_argument("--seeds", type=int, default=None, help="seeds per variant and budget (default: the study's)")
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--budgets", type=int, nargs="+", default=None, help="(default: the study's)")
-    p.add_argument("--variants", nargs="+", default=None, choices=list(VARIANTS), help="(default: the study's)")
+    p.add_argument("--variants", nargs="+", default=None, help="nature, other, vcep, fixed<N> (default: the study's)")
     p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/<study> or studies/quick)")
     p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
     p.add_argument("--quick", action="store_true", help="two seeds, budgets 6 and 12, short episodes, C0 = 200")
@@ -92,6 +92,9 @@ def main() -> int:
         return 2
     seeds = list(study.seeds) if args.seeds is None else list(range(args.first_seed, args.first_seed + args.seeds))
     budgets = sorted(set(args.budgets or study.budgets))
+    bad = [v for v in args.variants or [] if not is_variant(v)]
+    if bad:
+        fail(f"--variants: {bad} are not variants; allowed: {list(VARIANTS)} or fixed<N> (a fixed capacity N)")
     args.variants = args.variants or list(study.variants)
     try:
         overrides = study.run_overrides()

@@ -286,3 +286,23 @@ def test_a_bad_study_file_is_one_line_error(tmp_path, text, match):
     assert "\n" not in str(err.value) and str(path) in str(err.value)
     with pytest.raises(ConfigError, match="unknown study 'nope'"):
         load_study("nope")
+
+
+def test_a_capacity_sweep_trains_the_fixed_capacities_it_names_and_reports_the_curve(tmp_path):
+    from vcep_mj.study import write_report
+
+    variants = ["vcep", "fixed40", "fixed150"]
+    jobs = plan(variants, [0, 1], [4], {**TINY, "buffer_c0": 60}, tmp_path, curve_every=2)
+    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None, group_size=6)
+    assert not errors and len(results["fixed40_seed1"]["group"]) == 6  # all variants in one lockstep group
+    for seed in (0, 1):
+        assert set(results[f"fixed40_seed{seed}"]["curve"]["capacity"]) == {40}
+        assert set(results[f"fixed150_seed{seed}"]["curve"]["capacity"]) == {150}
+        assert results[f"vcep_seed{seed}"]["curve"]["capacity"][0] == 60
+    report = write_report(
+        tmp_path, results, errors, variants=variants, seeds=[0, 1], budgets=[4], overrides={**TINY, "buffer_c0": 60},
+        n_jobs=len(jobs), n_episodes=16, jobs_run=len(jobs), wall=1.0, workers=1, group_size=6, command="test",
+        reps=50,
+    )  # fmt: skip
+    assert "## Replay capacity sweep: where does vcep land?" in report and "| fixed150 | 150 | 2 |" in report
+    assert "DDPG-vcep (capacity 60 growing to" in report and (tmp_path / "capacity_sweep_4.png").stat().st_size > 0

@@ -6,7 +6,8 @@ A study file (shipped ones in `vcep_mj/study/definitions/`, or any path) holds:
 |-----------------|-----------------------------------------------------------------|-------------------------|
 | `description`   | one line on what the study asks                                 | ""                      |
 | `preset`        | the run preset of every job (`vcep_mj.config.preset_names()`)   | required                |
-| `variants`      | replay variants: `nature`, `other`, `vcep`                      | all three               |
+| `variants`      | replay variants: `nature`, `other`, `vcep`, and `fixed<N>`: a   | all three               |
+|                 | fixed capacity of N transitions (the capacity sweep)            |                         |
 | `budgets`       | training-episode budgets, each >= 1                             | required                |
 | `seeds`         | a number of seeds (0..n-1) or a list of seeds                   | required, at least one  |
 | `layout`        | training layout (a name, `random`, or a layout file)            | the preset's            |
@@ -34,9 +35,10 @@ else:  # pragma: no cover
     from tomli import loads as _toml_loads
 
 from vcep_mj.buffer import VARIANTS
-from vcep_mj.config import build_config, preset_names
+from vcep_mj.config import MAX_CAPACITY, build_config, preset_names
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import HELDOUT_SUITE
+from vcep_mj.study.plan import fixed_capacity
 
 DEFINITIONS_DIR = Path(__file__).resolve().parent / "definitions"
 _KEYS = (
@@ -122,8 +124,11 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
     if not isinstance(budgets, list) or not budgets or not all(_natural(b, 1) for b in budgets):
         raise ConfigError(f"{where}: budgets must be a non-empty list of integers >= 1, got {budgets!r}")
     variants = values.get("variants", list(VARIANTS))
-    if not isinstance(variants, list) or not variants or not set(variants) <= set(VARIANTS):
-        raise ConfigError(f"{where}: variants must be a non-empty list of {list(VARIANTS)}, got {variants!r}")
+    if not isinstance(variants, list) or not variants or not all(is_variant(v) for v in variants):
+        raise ConfigError(
+            f"{where}: variants must be a non-empty list of {list(VARIANTS)} or fixed<N> (a fixed capacity of "
+            f"N transitions, 1 <= N <= {MAX_CAPACITY}), got {variants!r}"
+        )
     curve_every = values.get("curve_every", 50)
     if not _natural(curve_every, 0):
         raise ConfigError(f"{where}: curve_every must be an integer >= 0 (0: no curve), got {curve_every!r}")
@@ -138,7 +143,9 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
         preset=values["preset"],
         budgets=tuple(sorted(set(budgets))),
         seeds=tuple(seeds),
-        variants=tuple(v for v in VARIANTS if v in variants),
+        variants=tuple(
+            [v for v in VARIANTS if v in variants] + sorted(set(variants) - set(VARIANTS), key=fixed_capacity)
+        ),
         description=str(values.get("description", "")),
         layout=values.get("layout"),
         eval_layouts=tuple(eval_layouts) if eval_layouts is not None else None,
@@ -156,6 +163,14 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
 def with_changes(study: StudyDefinition, **changes) -> StudyDefinition:
     """The study with some fields replaced (command-line flags over the file)."""
     return dataclasses.replace(study, **{k: v for k, v in changes.items() if v is not None})
+
+
+def is_variant(label: object) -> bool:
+    """nature, other, vcep, or fixed<N> with a capacity N in [1, MAX_CAPACITY]."""
+    if label in VARIANTS:
+        return True
+    capacity = fixed_capacity(label) if isinstance(label, str) else None
+    return capacity is not None and 1 <= capacity <= MAX_CAPACITY
 
 
 def _natural(value: object, low: int) -> bool:

@@ -114,6 +114,7 @@ class Job:
     budget: int | None = None  # branch: its budget (sets the switch episode)
     config: dict = field(default_factory=dict)  # Config overrides shared by the study
     curve_at: list[int] = field(default_factory=list)  # evaluations on the training layout only
+    capacity: int | None = None  # a `fixed<N>` job: nature with a replay capacity of N transitions
 
 
 def plan(
@@ -124,7 +125,8 @@ def plan(
     study_dir: Path,
     curve_every: int = 0,
 ) -> list[Job]:
-    """The jobs of a study; `other` jobs depend on the `nature` chain of their seed. With
+    """The jobs of a study; `other` jobs depend on the `nature` chain of their seed; a variant
+    `fixed<N>` is a nature chain with capacity N (the capacity sweep), trained beside the others. With
     `curve_every`, every job also evaluates on the training layout every that many episodes (the
     success curve behind the steadier measures of the report); a branch does so for its own
     episodes, its chain for the ones before the switch."""
@@ -149,13 +151,29 @@ def plan(
                     budgets if "nature" in variants else [],
                     checkpoint_at=branch_points,
                     config=overrides,
-                    curve_at=curve(1, top),
+                    curve_at=curve(1, top) if "nature" in variants else [],
                 )
             )
         if "vcep" in variants:
             jobs.append(
                 Job(f"vcep_seed{seed}", "vcep", seed, 1, top, budgets, config=overrides, curve_at=curve(1, top))
             )
+        for label in variants:
+            capacity = fixed_capacity(label)
+            if capacity is not None:
+                jobs.append(
+                    Job(
+                        f"{label}_seed{seed}",
+                        "nature",
+                        seed,
+                        1,
+                        top,
+                        budgets,
+                        config=overrides,
+                        curve_at=curve(1, top),
+                        capacity=capacity,
+                    )
+                )
         if "other" in variants:
             for b in budgets:
                 half = b // 2
@@ -178,12 +196,25 @@ def plan(
     return jobs
 
 
+FIXED_PREFIX = "fixed"
+"""A study variant `fixed<N>` (e.g. fixed8000) is nature with a fixed replay capacity of N."""
+
+
+def fixed_capacity(label: str) -> int | None:
+    """N of a `fixed<N>` variant label; None for nature, other and vcep."""
+    if label.startswith(FIXED_PREFIX) and label[len(FIXED_PREFIX) :].isdigit():
+        return int(label[len(FIXED_PREFIX) :])
+    return None
+
+
 def checkpoint_path(study_dir: Path, variant: str, seed: int, episode: int) -> Path:
     return Path(study_dir) / "checkpoints" / f"{variant}_seed{seed}_episode{episode:06d}.pt"
 
 
 def job_config(job: Job) -> Config:
     values = {**job.config, "variant": job.variant, "seed": job.seed}
+    if job.capacity is not None:
+        values["buffer_c0"] = job.capacity
     if job.variant == "other":
         values["episodes"] = job.budget  # the switch at half the budget follows from this
         values["other_switch_episode"] = None

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import platform
 import shutil
@@ -19,11 +20,21 @@ from pathlib import Path
 import numpy as np
 
 from vcep_mj.fileio import append_line, atomic_write_text
-from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint
+from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint, fixed_capacity
 from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix, steady_scores
 from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
 
 COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
+
+
+def color(variant: str):
+    """The variant's colour; fixed capacities from a colour map by log capacity."""
+    if variant in COLORS:
+        return COLORS[variant]
+    import matplotlib
+
+    capacity = fixed_capacity(variant) or 1
+    return matplotlib.colormaps["viridis"](min(1.0, math.log10(capacity) / 6.0))
 
 
 def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> list[Path]:
@@ -42,8 +53,8 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
                 continue
             mean, lo, hi = mean_ci(smooth(curves, window))
             x = np.arange(1, curves.shape[1] + 1)
-            ax.plot(x, mean, color=COLORS[v], label=f"DDPG-{v} ({curves.shape[0]} seeds)")
-            ax.fill_between(x, lo, hi, color=COLORS[v], alpha=0.2)
+            ax.plot(x, mean, color=color(v), label=f"DDPG-{v} ({curves.shape[0]} seeds)")
+            ax.fill_between(x, lo, hi, color=color(v), alpha=0.2)
         ax.set_xlabel("training episode")
         ax.set_ylabel(f"episode reward (moving average of {window})")
         ax.set_title(f"Training {b} episodes: mean and 95% t-interval over seeds")
@@ -58,7 +69,7 @@ def figures(data: dict, variants: list[str], budgets: list[int], out: Path) -> l
     for v in variants:
         caps = data[f"{v}/{top}"]["capacity"]
         if caps.size:
-            ax.plot(np.arange(1, caps.shape[1] + 1), caps[0], color=COLORS[v], label=f"DDPG-{v}")
+            ax.plot(np.arange(1, caps.shape[1] + 1), caps[0], color=color(v), label=f"DDPG-{v}")
     ax.set_xlabel("training episode")
     ax.set_ylabel("replay capacity (transitions)")
     ax.set_title(f"Replay capacity over {top} episodes")
@@ -87,7 +98,7 @@ def profile_figure(data: dict, variants: list[str], budget: int, layouts: tuple[
         if not evals:
             continue
         scores = score_matrix(evals, layouts, "success_rate").ravel()
-        ax.plot(taus, [(scores > t).mean() for t in taus], color=COLORS[v], label=f"DDPG-{v} ({len(scores)} runs)")
+        ax.plot(taus, [(scores > t).mean() for t in taus], color=color(v), label=f"DDPG-{v} ({len(scores)} runs)")
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -101,6 +112,81 @@ def profile_figure(data: dict, variants: list[str], budget: int, layouts: tuple[
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def capacity_sweep(
+    data: dict, variants: list[str], budget: int, layouts: tuple[str, ...], reps: int, out: Path
+) -> tuple[list[str], Path | None]:
+    """The capacity sweep at one budget: final success (over `layouts`) and, where the study ran
+    curve evaluations, the area under the success curve, against the fixed capacity, with vcep and
+    other beside it; Markdown lines and a figure. Empty without at least two fixed capacities."""
+    fixed = sorted((fixed_capacity(v), v) for v in variants if fixed_capacity(v) is not None)
+    if len(fixed) < 2:
+        return [], None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def scores(v: str) -> tuple[tuple[float, float, float], tuple[float, float, float] | None]:
+        evals = data[f"{v}/{budget}"]["evals"]
+        final = stratified_bootstrap_ci(score_matrix(evals, layouts, "success_rate"), iqm, reps=reps)
+        auc = steady_scores(data, f"{v}/{budget}", budget)[1]
+        return final, (stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None)
+
+    lines = [
+        f"After {budget} episodes; final success over {len(layouts)} layouts and the area under the success curve "
+        "(training layout), IQM over seeds [95% CI].",
+        "",
+        "| replay | capacity (transitions) | seeds | final success | area under the success curve |",
+        "|---|---|---|---|---|",
+    ]
+    rows = {}
+    for capacity, v in fixed:
+        if not data[f"{v}/{budget}"]["evals"]:
+            continue
+        rows[v] = scores(v)
+        final, auc = rows[v]
+        lines.append(
+            f"| {v} | {capacity} | {len(data[f'{v}/{budget}']['evals'])} | {fmt_ci(*final)} | "
+            f"{fmt_ci(*auc) if auc else 'n/a'} |"
+        )
+    fig, ax = plt.subplots(figsize=(7, 4))
+    caps = [c for c, v in fixed if v in rows]
+    for i, (name, style) in enumerate((("final success", "o-"), ("area under the curve", "s--"))):
+        points = [rows[v][i] for c, v in fixed if v in rows]
+        if any(p is None for p in points):
+            continue
+        est = np.array([p[0] for p in points])
+        err = np.array([[p[0] - p[1] for p in points], [p[2] - p[0] for p in points]])
+        ax.errorbar(caps, est, yerr=err, fmt=style, color="k" if i == 0 else "0.5", capsize=3, label=f"fixed: {name}")
+    for v in ("vcep", "other"):
+        if v in variants and data[f"{v}/{budget}"]["evals"]:
+            (est, lo, hi), _ = scores(v)
+            cap = data[f"{v}/{budget}"]["capacity"]
+            ax.axhspan(lo, hi, color=color(v), alpha=0.15)
+            ax.axhline(
+                est, color=color(v), label=f"DDPG-{v}: final success (capacity {int(cap[0, 0])} to {int(cap[0, -1])})"
+            )
+            near = [fv for fv in rows if rows[fv][0][1] <= hi and rows[fv][0][2] >= lo]
+            best = max(rows, key=lambda fv: rows[fv][0][0])
+            lines += [
+                "",
+                f"- DDPG-{v} (capacity {int(cap[0, 0])} growing to {int(cap[0, -1])}): final success "
+                f"{fmt_ci(est, lo, hi)}; the fixed capacities whose intervals overlap it: "
+                f"{', '.join(near) or 'none'}; the best fixed capacity: {best} ({fmt_ci(*rows[best][0])}).",
+            ]
+    ax.set_xscale("log")
+    ax.set_xlabel("fixed replay capacity (transitions)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(f"Replay capacity sweep, {budget} episodes")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / f"capacity_sweep_{budget}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return lines, path
 
 
 def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> list[str]:
@@ -215,9 +301,14 @@ def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
     """Plain sentences: does vcep beat each of the others, budget by budget? `scores(variant,
     budget)` gives a (seeds, tasks) matrix."""
     out = []
+    present = {key.split("/")[0] for key in data}
+    if "vcep" not in present:
+        return out
     for b in budgets:
         v = scores("vcep", b)
         for other in ("nature", "other"):
+            if other not in present:
+                continue
             o = scores(other, b)
             if not len(v) or not len(o):
                 continue
@@ -405,6 +496,10 @@ def write_report(
     if trained_on:
         lines += ["", f"## Training layout (`{train_layout}`), final deterministic evaluation", ""] + md_train
     lines += ["", f"## Held-out layouts ({', '.join(held_out)}): does it generalise?", ""] + md_held
+    sweep_lines, sweep_fig = capacity_sweep(data, variants, max(budgets), eval_layouts, reps, out)
+    if sweep_lines:
+        lines += ["", "## Replay capacity sweep: where does vcep land?", ""] + sweep_lines
+        figs.append(sweep_fig)
     lines += ["", "## Wall time per run", ""] + wall_table(groups)
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     report = "\n".join(lines) + "\n"
