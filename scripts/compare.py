@@ -41,6 +41,8 @@ from vcep_mj.study import (
     write_report,
 )
 from vcep_mj.study.definition import is_variant, load_study, study_names, with_changes
+from vcep_mj.study.plan import code_fingerprint
+from vcep_mj.study.references import reference_results
 
 QUICK = {
     "seeds": 2,
@@ -119,6 +121,12 @@ def main() -> int:
         record_invocation(
             out / "jobs" / "invocations.jsonl", command, len(results) - already, wall, workers, args.group_size
         )
+    references, reference_note = {}, None
+    if study.references and not args.report_only:
+        ref_seeds = seeds[: study.reference_seeds]
+        references, reference_note = reference_results(
+            out, list(study.references), ref_seeds, budgets, overrides, code_fingerprint()
+        )
     report = write_report(
         out,
         results,
@@ -137,6 +145,8 @@ def main() -> int:
         reps=args.bootstrap_reps,
         report_path=args.report,
         title=study.description or study.name,
+        references=references,
+        reference_note=reference_note,
     )
     print(report)
     if args.report:

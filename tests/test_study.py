@@ -306,3 +306,24 @@ def test_a_capacity_sweep_trains_the_fixed_capacities_it_names_and_reports_the_c
     )  # fmt: skip
     assert "## Replay capacity sweep: where does vcep land?" in report and "| fixed150 | 150 | 2 |" in report
     assert "DDPG-vcep (capacity 60 growing to" in report and (tmp_path / "capacity_sweep_4.png").stat().st_size > 0
+
+
+def test_reference_rows_are_skipped_cleanly_without_sb3(tmp_path, monkeypatch):
+    from vcep_mj.study.references import reference_results
+
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails as if not installed
+    refs, note = reference_results(tmp_path, ["sb3_td3"], [0], [2], TINY, "code")
+    assert refs == {} and "not installed" in note and "reference rows skipped" in note
+
+
+def test_a_reference_learner_trains_and_is_evaluated_like_a_job(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from vcep_mj.study.references import reference_results
+
+    overrides = {**TINY, "eval_layouts": ["default"]}
+    refs, note = reference_results(tmp_path, ["sb3_td3_64"], [0], [2, 3], overrides, "code", log=lambda *_: None)
+    run = refs["sb3_td3_64"][0]
+    assert note is None and run["curve"]["episode"] == [1, 2, 3] and set(run["evals"]) == {"2", "3"}
+    assert run["evals"]["3"]["default"]["episodes"] == 2
+    again, _ = reference_results(tmp_path, ["sb3_td3_64"], [0], [2, 3], overrides, "code", log=print)
+    assert again["sb3_td3_64"][0]["wall_s"] == run["wall_s"]  # reused, not retrained

@@ -15,6 +15,9 @@ A study file (shipped ones in `vcep_mj/study/definitions/`, or any path) holds:
 | `eval_episodes` | deterministic episodes per layout and evaluation                | 10                      |
 | `curve_every`   | also evaluate on the training layout every N episodes (the      | 50                      |
 |                 | steadier measures: last 20% of training, area under the curve)  |                         |
+| `references`    | reference learners (`vcep_mj.study.references.REFERENCES`: SB3  | none                    |
+|                 | TD3 and SAC), reported beside the variants                      |                         |
+| `reference_seeds` | seeds of each reference (the first of `seeds`)                | 3                       |
 | `[overrides]`   | any other `Config` fields, over the preset                      | none                    |
 
 `load_study(name_or_path)` reads and checks one (a one-line `ConfigError` for a missing file, bad
@@ -39,6 +42,7 @@ from vcep_mj.config import MAX_CAPACITY, build_config, preset_names
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import HELDOUT_SUITE
 from vcep_mj.study.plan import fixed_capacity
+from vcep_mj.study.references import REFERENCES
 
 DEFINITIONS_DIR = Path(__file__).resolve().parent / "definitions"
 _KEYS = (
@@ -68,6 +72,8 @@ class StudyDefinition:
     eval_layouts: tuple[str, ...] | None = None
     eval_episodes: int = 10
     curve_every: int = 50
+    references: tuple[str, ...] = ()
+    reference_seeds: int = 3
     overrides: dict = field(default_factory=dict)
 
     def run_overrides(self) -> dict:
@@ -132,6 +138,12 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
     curve_every = values.get("curve_every", 50)
     if not _natural(curve_every, 0):
         raise ConfigError(f"{where}: curve_every must be an integer >= 0 (0: no curve), got {curve_every!r}")
+    references = values.get("references", [])
+    if not isinstance(references, list) or not set(references) <= set(REFERENCES):
+        raise ConfigError(f"{where}: references must be a list of {list(REFERENCES)}, got {references!r}")
+    reference_seeds = values.get("reference_seeds", 3)
+    if not _natural(reference_seeds, 1):
+        raise ConfigError(f"{where}: reference_seeds must be an integer >= 1, got {reference_seeds!r}")
     overrides = values.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}: [overrides] must be a table of Config fields")
@@ -151,6 +163,8 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
         eval_layouts=tuple(eval_layouts) if eval_layouts is not None else None,
         eval_episodes=values.get("eval_episodes", 10),
         curve_every=curve_every,
+        references=tuple(references),
+        reference_seeds=reference_seeds,
         overrides=overrides,
     )
     try:

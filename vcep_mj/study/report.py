@@ -189,6 +189,30 @@ def capacity_sweep(
     return lines, path
 
 
+def reference_table(
+    references: dict[str, list[dict]], budgets: list[int], trained_on: tuple, held_out: tuple, reps: int
+) -> list[str]:
+    """Final success of each reference learner at each budget, on the training and held-out layouts."""
+    lines = [
+        "| learner | budget | seeds | success, training layout | success, held-out layouts | wall per run (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, runs in references.items():
+        for b in budgets:
+            evals = [{"seed": r["seed"], **r["evals"][str(b)]} for r in runs if str(b) in r["evals"]]
+            if not evals:
+                continue
+            cells = [
+                fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), iqm, reps=reps))
+                if lays
+                else "n/a"
+                for lays in (trained_on, held_out)
+            ]
+            wall = np.mean([r["wall_s"] for r in runs])
+            lines.append(f"| {name} | {b} | {len(evals)} | {cells[0]} | {cells[1]} | {wall:.0f} |")
+    return lines
+
+
 def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> list[str]:
     """The steadier measures per variant and budget: success over the last 20% of the budget's
     curve evaluations, and the area under the success curve (IQM over seeds, 95% CIs)."""
@@ -418,6 +442,8 @@ def write_report(
     reps: int,
     report_path: Path | None = None,
     title: str = "the paper's comparison",
+    references: dict[str, list[dict]] | None = None,
+    reference_note: str | None = None,
 ) -> str:
     """Figures, `results.csv` and `results.md` in the study folder `out` (and with `report_path`,
     the report and copies of its figures there too); returns the report's Markdown."""
@@ -500,6 +526,10 @@ def write_report(
     if sweep_lines:
         lines += ["", "## Replay capacity sweep: where does vcep land?", ""] + sweep_lines
         figs.append(sweep_fig)
+    if references or reference_note:
+        lines += ["", "## Reference learners (Stable-Baselines3; their own buffers, not in the verdict)", ""]
+        lines += reference_table(references or {}, budgets, trained_on, held_out, reps) if references else []
+        lines += [f"- {reference_note}"] if reference_note else []
     lines += ["", "## Wall time per run", ""] + wall_table(groups)
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     report = "\n".join(lines) + "\n"
