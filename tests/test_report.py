@@ -103,3 +103,15 @@ def test_sweep_scores_first_success_and_holding():
     assert scores[0]["final"] == np.mean([0.9, 0.85]) and scores[2]["auc"] == np.mean([0.0, 0.1, 0.2, 0.3])
     row = summarise({"x": result}, ["x"])[-1]
     assert row.startswith("| x | gamma=0.99 | 3 |") and "100 (2/3 seeds)" in row and "| 1/2 |" in row
+
+
+def test_steady_scores_are_the_tail_mean_and_the_area_under_the_success_curve():
+    from vcep_mj.study.results import steady_scores
+
+    # budget 100, evaluations every 10: the last 20% are episodes 90 and 100
+    curve = {e: (0.0 if e < 50 else 1.0) for e in range(10, 101, 10)}
+    curve[90] = 0.5
+    data = {"vcep/100": {"success_curve": [curve, {}]}}
+    last, auc = steady_scores(data, "vcep/100", 100)
+    assert last.shape == (1, 1) and last[0, 0] == 0.75  # (0.5 + 1.0) / 2; the seed without a curve is left out
+    assert auc[0, 0] == sum(curve.values()) / 10
