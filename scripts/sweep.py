@@ -2,7 +2,7 @@
 lockstep, on the training layout only (held-out layouts are never used to choose).
 
     python scripts/sweep.py                        # the tuning sweep, into studies/sweep
-    python scripts/sweep.py --sweep stability      # stabilisers around `tuned`, into studies/sweep_stability
+    python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.config import preset
 from vcep_mj.study.sweep import SweepJob, finished_jobs, run_sweep, summarise, write_table
 
 # tuning: the paper's learner with a long horizon and a replay buffer that keeps everything
@@ -43,7 +42,17 @@ TUNING = {
     "noise0.1": {"noise_std": 0.1},
     "hidden256": {"hidden_sizes": [256, 256]},
 }
-# stability: the stabilisers that keep the algorithm DDPG, around the tuned preset.
+# stability: the stabilisers that keep the algorithm DDPG (and what the policy sees), around the
+# tuned preset as it was when this sweep ran (written out: the preset has since taken v1's sensors
+# from this sweep, and its jobs must keep their definitions).
+STABILITY_BASE = {
+    "variant": "nature",
+    "gamma": 0.99,
+    "buffer_c0": 20000,
+    "random_blocked_share": 0.5,
+    "random_heading": True,
+    "random_walls": [0, 2],
+}
 STABILITY = {
     "tuned": {},
     "smooth": {"target_noise": 0.2},
@@ -59,7 +68,7 @@ STABILITY = {
 SWEEPS = {
     # name: (base overrides, rows, episodes, evaluation episodes, default out folder)
     "tuning": (TUNING_BASE, TUNING, 400, 10, Path("studies/sweep")),
-    "stability": (preset("tuned"), STABILITY, 1000, 20, Path("studies/sweep_stability")),
+    "stability": (STABILITY_BASE, STABILITY, 1000, 20, Path("studies/sweep_stability")),
 }
 
 
@@ -121,7 +130,9 @@ def main() -> int:
         "success; it became `vcep_mj/presets/tuned.toml`. For `stability`: a stabiliser joins the preset if it "
         "holds more seeds at >= 0.80 after first reaching 0.95 (the stable-learning goal) without a lower AUC. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
-        "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later.",
+        "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
+        "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
+        "stability rows ran beside 2 to 5 other processes): it is not a speed measurement.",
         "",
     ]
     for name, (_, _, _, _, default_out) in SWEEPS.items():
