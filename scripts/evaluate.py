@@ -48,6 +48,7 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_a
     print(
         f"{name:>9} on {args.layout}: success {summary['success_rate']:.2f}, collisions "
         f"{summary['collisions']:.2f}, path {summary['path_length_m']:.2f} m, SPL {summary['spl']:.2f}, "
+        f"closest to the goal {summary['closest_m']:.2f} m, "
         f"return {summary['return']:.1f} ({args.episodes} episodes)"
     )
     return summary

@@ -99,6 +99,7 @@ class EpisodeStats:
     actor_loss: float = math.nan
     shortest_path_m: float = math.nan
     spl: float = 0.0
+    closest_m: float = math.nan  # the closest the robot came to the goal (evaluation episodes)
     wall_s: float = 0.0
 
     def as_row(self) -> dict[str, Any]:
@@ -160,16 +161,20 @@ def run_episode(
     if on_step is not None:
         on_step(env, None, 0.0, info)
     tally = _Tally(info["position"])
+    closest = info["goal_distance_m"]
     while True:
         action = act(obs)
         next_obs, reward, terminated, truncated, info = env.step(action)
         if on_step is not None:
             on_step(env, action, reward, info)
         tally.add(reward, info["position"], info["collided"])
+        closest = min(closest, info["goal_distance_m"])
         obs = next_obs
         if terminated or truncated:
             break
-    return tally.stats(info["is_success"], info["collisions"], episode, shortest)
+    stats = tally.stats(info["is_success"], info["collisions"], episode, shortest)
+    stats.closest_m = closest
+    return stats
 
 
 def _with_learner_stats(stats: EpisodeStats, member: Member) -> EpisodeStats:
@@ -341,6 +346,7 @@ def summarize(rows: list[EpisodeStats]) -> dict[str, float]:
         "collisions": float(np.mean([r.collisions for r in rows])),
         "path_length_m": float(np.mean([r.path_length_m for r in rows])),
         "spl": float(np.mean([r.spl for r in rows])),
+        "closest_m": float(np.mean([r.closest_m for r in rows])),
         "return": float(np.mean([r.episode_return for r in rows])),
         "steps": float(np.mean([r.steps for r in rows])),
     }
