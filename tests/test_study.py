@@ -327,3 +327,16 @@ def test_a_reference_learner_trains_and_is_evaluated_like_a_job(tmp_path):
     assert run["evals"]["3"]["default"]["episodes"] == 2
     again, _ = reference_results(tmp_path, ["sb3_td3_64"], [0], [2, 3], overrides, "code", log=print)
     assert again["sb3_td3_64"][0]["wall_s"] == run["wall_s"]  # reused, not retrained
+
+
+def test_study_file_keys_reach_the_definition(tmp_path):
+    from vcep_mj.study.definition import load_study
+
+    path = tmp_path / "mine.toml"
+    path.write_text(
+        'preset = "paper"\nbudgets = [10]\nseeds = [3, 4]\ncurve_every = 5\n'
+        'references = ["sb3_sac"]\nreference_seeds = 1\nvariants = ["vcep", "fixed900"]\n'
+    )
+    study = load_study(path)
+    assert (study.curve_every, study.references, study.reference_seeds) == (5, ("sb3_sac",), 1)
+    assert study.seeds == (3, 4) and study.variants == ("vcep", "fixed900")

@@ -54,6 +54,9 @@ _KEYS = (
     "layout",
     "eval_layouts",
     "eval_episodes",
+    "curve_every",
+    "references",
+    "reference_seeds",
     "overrides",
 )
 
