@@ -149,7 +149,42 @@ def stable_section(result: dict, base: dict[str, float], out: Path) -> list[str]
     return lines
 
 
-def generalise_section(result: dict, base: dict[str, float]) -> list[str]:
+def generalise_figure(final: list[dict], layouts: list[str], base: dict[str, float], out: Path) -> Path:
+    """Held-out success per layout: each seed's dot, the mean over seeds as a bar, the rules as a tick."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.arange(len(layouts))
+    fig, ax = plt.subplots(figsize=(12, 4))
+    ax.bar(
+        x, [np.mean([f[lay] for f in final]) for lay in layouts], color="tab:green", alpha=0.4, label="mean over seeds"
+    )
+    for i, f in enumerate(final):
+        ax.plot(
+            x,
+            [f[lay] for lay in layouts],
+            "o",
+            ms=3,
+            color="tab:green",
+            alpha=0.8,
+            label="each seed" if i == 0 else None,
+        )
+    ax.plot(x, [base[lay] for lay in layouts], "_", ms=14, mew=2, color="k", label="scripted baseline")
+    ax.set_xticks(x, [lay.removeprefix("heldout_") for lay in layouts], rotation=60, fontsize=8)
+    ax.set_ylabel("success rate (20 episodes)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("Held-out suite, trained on random layouts only")
+    ax.legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    path = out / "learning_heldout.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def generalise_section(result: dict, base: dict[str, float], out: Path) -> list[str]:
     final = [ev[-1] for ev in result["evals"]]
     layouts = [lay for lay in HELDOUT_SUITE if lay in final[0]]
     seeds = result["job"]["seeds"]
@@ -165,6 +200,8 @@ def generalise_section(result: dict, base: dict[str, float]) -> list[str]:
     lines += [
         "",
         f"Goal (suite and `default` >= 0.90, above the baseline): **{ok} of {len(seeds)}** seeds (goal: 4 of 5).",
+        "",
+        f"![held-out success per layout]({out.name}/{generalise_figure(final, layouts, base, out).name})",
         "",
     ]
     return lines
@@ -238,7 +275,7 @@ def main() -> int:
     if "stable" in results:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
     if "generalise" in results:
-        lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds))
+        lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds), fig_dir)
     rows = ablation_rows(jobs, results)
     if rows:
         lines += ablation_section(rows)

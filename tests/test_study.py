@@ -250,7 +250,9 @@ def test_shipped_study_files_load():
     from vcep_mj.layouts import HELDOUT_SUITE
     from vcep_mj.study.definition import load_study, study_names
 
-    assert {"paper", "tuned", "generalise"} <= set(study_names())
+    assert {"paper", "tuned", "generalise", "sweep", "sweep_generalise"} <= set(study_names())
+    sweep = load_study("sweep_generalise")
+    assert sweep.training_layout() == "random" and "fixed512000" in sweep.variants
     paper = load_study("paper")
     assert paper.budgets == (100, 500, 1000, 1500, 2000) and paper.seeds == tuple(range(10))
     o = paper.run_overrides()
