@@ -24,13 +24,9 @@ from vcep_mj._mj import mujoco
 from vcep_mj.env import PathPlanningEnv
 
 
-def bench_env(steps: int) -> tuple[float, float]:
-    """(env steps/s, physics-only steps/s) of one run; physics = time inside the env's mj_step calls."""
-    import vcep_mj.env as env_module
-
-    env = PathPlanningEnv(layout="default")
-    env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, 1)).astype(np.float32)
+def _physics_timer():
+    """([seconds], a stand-in for mujoco.mj_step that adds its time there): set it as the module's
+    `mujoco.mj_step` for a run, and put `mujoco.mj_step` back after."""
     physics = [0.0]
     real_step = mujoco.mj_step
 
@@ -38,6 +34,18 @@ def bench_env(steps: int) -> tuple[float, float]:
         t = time.perf_counter()
         real_step(m, d, nstep=nstep)
         physics[0] += time.perf_counter() - t
+
+    return physics, timed_step
+
+
+def bench_env(steps: int) -> tuple[float, float]:
+    """(env steps/s, physics-only steps/s) of one run; physics = time inside the env's mj_step calls."""
+    import vcep_mj.env as env_module
+
+    env = PathPlanningEnv(layout="default")
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, 1)).astype(np.float32)
+    physics, timed_step = _physics_timer()
 
     t0 = time.perf_counter()
     for a in actions:
@@ -47,7 +55,7 @@ def bench_env(steps: int) -> tuple[float, float]:
     plain = steps / (time.perf_counter() - t0)
     # The same steps again, timing only the physics (the wrapper's own cost lands in "env").
     env.reset(seed=0)
-    env_module.mujoco.mj_step = timed_step
+    real_step, env_module.mujoco.mj_step = mujoco.mj_step, timed_step
     try:
         for a in actions:
             _, _, terminated, truncated, _ = env.step(a)
@@ -88,15 +96,9 @@ def bench_vector(k: int, steps: int) -> tuple[float, float, float]:
             if terminated or truncated:
                 env.reset()
     singles_s = time.perf_counter() - t0
-    physics = [0.0]
-    real_step = mujoco.mj_step
+    physics, timed_step = _physics_timer()
 
-    def timed_step(m, d, nstep=1):
-        t = time.perf_counter()
-        real_step(m, d, nstep=nstep)
-        physics[0] += time.perf_counter() - t
-
-    vector_module.mujoco.mj_step = timed_step
+    real_step, vector_module.mujoco.mj_step = mujoco.mj_step, timed_step
     try:
         run_vector()
     finally:

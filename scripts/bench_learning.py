@@ -34,7 +34,7 @@ from vcep_mj.cli import ArgumentParser
 from vcep_mj.config import build_config
 from vcep_mj.fileio import atomic_write_text
 from vcep_mj.layouts import HELDOUT_SUITE
-from vcep_mj.study.sweep import SweepJob, finished_jobs, run_sweep
+from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep
 
 # What the policy sees (env arguments, see PathPlanningEnv); the paper's three rays first.
 OBSERVATIONS = {
@@ -45,14 +45,7 @@ OBSERVATIONS = {
 # The learner of the ablation: the `tuned` preset as it was when the ablation ran (written out, so
 # that a later change of the preset does not orphan these jobs); its rows differ only in what the
 # policy sees. A row whose settings equal the current `generalise` job's is read from that job.
-ABLATION_BASE = {
-    "variant": "nature",
-    "gamma": 0.99,
-    "buffer_c0": 20000,
-    "random_blocked_share": 0.5,
-    "random_heading": True,
-    "random_walls": [0, 2],
-}
+ABLATION_BASE = TUNED_3_RAYS
 
 
 def ablation_section(results: dict[str, dict]) -> list[str]:

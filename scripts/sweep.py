@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.study.sweep import SweepJob, finished_jobs, run_sweep, summarise, write_table
+from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep, summarise, write_table
 
 # tuning: the paper's learner with a long horizon and a replay buffer that keeps everything
 # (DESIGN.md section 7: the learner works there); each row changes one thing.
@@ -45,14 +45,7 @@ TUNING = {
 # stability: the stabilisers that keep the algorithm DDPG (and what the policy sees), around the
 # tuned preset as it was when this sweep ran (written out: the preset has since taken v1's sensors
 # from this sweep, and its jobs must keep their definitions).
-STABILITY_BASE = {
-    "variant": "nature",
-    "gamma": 0.99,
-    "buffer_c0": 20000,
-    "random_blocked_share": 0.5,
-    "random_heading": True,
-    "random_walls": [0, 2],
-}
+STABILITY_BASE = TUNED_3_RAYS
 STABILITY = {
     "tuned": {},
     "smooth": {"target_noise": 0.2},

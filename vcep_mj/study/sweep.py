@@ -17,6 +17,17 @@ import numpy as np
 
 from vcep_mj.fileio import atomic_write_json, atomic_write_text
 
+TUNED_3_RAYS = {
+    "variant": "nature",
+    "gamma": 0.99,
+    "buffer_c0": 20000,
+    "random_blocked_share": 0.5,
+    "random_heading": True,
+    "random_walls": [0, 2],
+}
+"""The `tuned` preset before it took PathPlanning-v1's sensors (three rays), written out: the base of
+the stability sweep and of the observation ablation, whose stored jobs keep this definition."""
+
 
 @dataclasses.dataclass
 class SweepJob:
