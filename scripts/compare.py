@@ -70,7 +70,11 @@ def main() -> int:
     p.add_argument("--variants", nargs="+", default=None, help="nature, other, vcep, fixed<N> (default: the study's)")
     p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/<study> or studies/quick)")
     p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
-    p.add_argument("--quick", action="store_true", help="two seeds, budgets 6 and 12, short episodes, C0 = 200")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="two seeds, budgets 6 and 12, short episodes, C0 = 200, at most 4 evaluation layouts, one reference",
+    )
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
     p.add_argument(
         "--group-size", type=int, default=10, help="seeds trained in lockstep in one worker process (default: 10)"
@@ -86,8 +90,14 @@ def main() -> int:
         fail(str(err))
     if args.quick:
         args.seeds, args.budgets = QUICK["seeds"], QUICK["budgets"]
+        # Quick: also at most four evaluation layouts, and one reference learner with one seed.
         study = with_changes(
-            study, overrides={**study.overrides, **QUICK["overrides"]}, curve_every=QUICK["curve_every"]
+            study,
+            overrides={**study.overrides, **QUICK["overrides"]},
+            eval_layouts=study.evaluation_layouts()[:4],
+            curve_every=QUICK["curve_every"],
+            references=study.references[:1],
+            reference_seeds=1,
         )
     if any(b < 1 for b in args.budgets or []) or (args.seeds is not None and args.seeds < 1):
         print(f"error: budgets and --seeds must be >= 1, got {args.budgets} and {args.seeds}", file=sys.stderr)

@@ -342,3 +342,21 @@ def test_study_file_keys_reach_the_definition(tmp_path):
     study = load_study(path)
     assert (study.curve_every, study.references, study.reference_seeds) == (5, ("sb3_sac",), 1)
     assert study.seeds == (3, 4) and study.variants == ("vcep", "fixed900")
+
+
+@pytest.mark.parametrize("study", ["tuned", "generalise", "sweep"])
+def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    out = tmp_path / study
+    cmd = [sys.executable, str(ROOT / "scripts" / "compare.py"), "--study", study, "--quick", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = (out / "results.md").read_text()
+    assert "Steadier measures" in report and (out / "profile_12.png").stat().st_size > 0
+    if study == "sweep":
+        assert "## Replay capacity sweep: where does vcep land?" in report
+        assert (out / "capacity_sweep_12.png").stat().st_size > 0
+    if study in ("tuned", "generalise"):
+        assert "## Reference learners" in report  # SB3 rows, or the note that it is not installed
+    if study == "generalise":
+        assert "## Training layout" not in report and "heldout_cluttered" in report
