@@ -36,11 +36,14 @@ from vcep_mj.fileio import atomic_write_text
 from vcep_mj.layouts import HELDOUT_SUITE
 from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep
 
-# What the policy sees (env arguments, see PathPlanningEnv); the paper's three rays first.
+# What the policy sees (env arguments, see PathPlanningEnv); the paper's three rays first; the last
+# row adds a learner setting to the preset's sensors.
 OBSERVATIONS = {
     "rays3": {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False},
     "rays9": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": False},
     "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
+    # not a sensor: v1's sensors with target-policy smoothing, the stability sweep's best-held row
+    "rays9_prev_smooth": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "target_noise": 0.2},
 }
 # The learner of the ablation: the `tuned` preset as it was when the ablation ran (written out, so
 # that a later change of the preset does not orphan these jobs); its rows differ only in what the
