@@ -159,9 +159,8 @@ def losses(td: torch.Tensor, q_pi: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return (td * td).mean(dim=(1, 2)), -q_pi.mean(dim=(1, 2))
 
 
-def _row_mean(t: torch.Tensor | None, i: int, square: bool = False) -> float:
-    if t is None:
-        return math.nan
+def _row_mean(t: torch.Tensor, i: int, square: bool = False) -> float:
+    """The mean of row i of a stacked `(K, B, 1)` output (of its square with `square`)."""
     row = t[i : i + 1]
     return float((row * row if square else row).mean())
 
