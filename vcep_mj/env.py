@@ -72,101 +72,103 @@ class RewardWeights:
 class PathPlanningEnv(gym.Env):
     """Reach a goal in a walled arena of box obstacles, steering a differential-drive robot.
 
-        ## Description
-        The world of "Path planning based on improved DDPG" rebuilt in MuJoCo. A two-wheeled robot with a
-        passive ball caster drives at a constant forward speed; the policy only steers. It senses the
-        obstacles through three MuJoCo `rangefinder` rays (left-front, front, right-front) of range
-        `d_max`, and knows the goal's distance and bearing. A range below `d_min` is a collision, as is
-        real contact between the robot and a box or wall. `PathPlanning-v1` sees more: 9 rays over
-    +-90 degrees and its previous action (see Version History). Models: `models/robot.xml`, `models/scene.xml`.
+    ## Description
+    The world of "Path planning based on improved DDPG" rebuilt in MuJoCo. A two-wheeled robot with a
+    passive ball caster drives at a constant forward speed; the policy only steers. It senses the
+    obstacles through three MuJoCo `rangefinder` rays (left-front, front, right-front) of range
+    `d_max`, and knows the goal's distance and bearing. A range below `d_min` is a collision, as is
+    real contact between the robot and a box or wall. `PathPlanning-v1` sees more: 9 rays over
+    +-90 degrees and its previous action (see Version History). Models: `models/robot.xml`,
+    `models/scene.xml`.
 
-        ## Action Space
-        `Box(-1, 1, (1,), float32)`: the turn-rate command, as a fraction of `max_yaw_rate`. Positive
-        turns left (counter-clockwise seen from above). Each wheel's velocity servo gets the rate of
-        differential-drive kinematics, `v -/+ omega * track / 2` over the wheel radius, and the physics
-        runs `frame_skip` steps. Values outside [-1, 1] are clipped; NaN, inf, a shape other than
-        `(1,)` or `()`, or anything but real numbers (a string, bool, complex, None) raise `ValueError`.
+    ## Action Space
+    `Box(-1, 1, (1,), float32)`: the turn-rate command, as a fraction of `max_yaw_rate`. Positive
+    turns left (counter-clockwise seen from above). Each wheel's velocity servo gets the rate of
+    differential-drive kinematics, `v -/+ omega * track / 2` over the wheel radius, and the physics
+    runs `frame_skip` steps. Values outside [-1, 1] are clipped; NaN, inf, a shape other than
+    `(1,)` or `()`, or anything but real numbers (a string, bool, complex, None) raise `ValueError`.
 
-        ## Observation Space
-        `Box(float32, (n_rays + 3 [+ 1],))`; with the defaults (`PathPlanning-v0`, the paper) `(6,)`:
+    ## Observation Space
+    `Box(float32, (n_rays + 3 [+ 1],))`; with the defaults (`PathPlanning-v0`, the paper) `(6,)`:
 
-        | index | observation                                | min | max | unit                          |
-        |-------|--------------------------------------------|-----|-----|-------------------------------|
-        | 0     | left-front range (`+ray_angle_deg`)        | 0   | 1   | fraction of `d_max`; miss = 1 |
-        | 1     | front range                                | 0   | 1   | fraction of `d_max`; miss = 1 |
-        | 2     | right-front range (`-ray_angle_deg`)       | 0   | 1   | fraction of `d_max`; miss = 1 |
-        | 3     | distance from robot centre to goal         | 0   | 1   | fraction of the arena diagonal|
-        | 4     | sin of goal bearing in the robot frame     | -1  | 1   | (bearing > 0: goal on the left)|
-        | 5     | cos of goal bearing in the robot frame     | -1  | 1   |                               |
-        | 6     | the previous action (`previous_action=True`)| -1 | 1   | as the action; 0 after reset  |
+    | index | observation                                | min | max | unit                          |
+    |-------|--------------------------------------------|-----|-----|-------------------------------|
+    | 0     | left-front range (`+ray_angle_deg`)        | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 1     | front range                                | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 2     | right-front range (`-ray_angle_deg`)       | 0   | 1   | fraction of `d_max`; miss = 1 |
+    | 3     | distance from robot centre to goal         | 0   | 1   | fraction of the arena diagonal|
+    | 4     | sin of goal bearing in the robot frame     | -1  | 1   | (bearing > 0: goal on the left)|
+    | 5     | cos of goal bearing in the robot frame     | -1  | 1   |                               |
+    | 6     | the previous action (`previous_action=True`)| -1 | 1   | as the action; 0 after reset  |
 
-        With `n_rays` = n other than 3, indices 0 .. n-1 are the n ranges from left to right, evenly
-        spread from `+ray_angle_deg` to `-ray_angle_deg` (one ray: straight ahead), and the goal
-        distance, sin and cos follow at n, n+1, n+2 (the previous action at n+3). Ranges are measured
-        from the sensor mast at the front of the chassis, at 0.1 m height.
+    With `n_rays` = n other than 3, indices 0 .. n-1 are the n ranges from left to right, evenly
+    spread from `+ray_angle_deg` to `-ray_angle_deg` (one ray: straight ahead), and the goal
+    distance, sin and cos follow at n, n+1, n+2 (the previous action at n+3). Ranges are measured
+    from the sensor mast at the front of the chassis, at 0.1 m height.
 
-        ## Rewards
-        `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
-        with `d` the goal distance in metres. On a respawn, `d` is the distance after the jump back to the
-        start, so the progress term charges the progress lost: over an episode the progress terms sum to
-        `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999), and driving toward the
-        goal, crashing and driving again cannot earn more than reaching it. (An earlier draft that
-        zeroed this term on a respawn was exploited exactly that way.) Each term is in
-        `info["reward_terms"]`.
+    ## Rewards
+    `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
+    with `d` the goal distance in metres. On a respawn, `d` is the distance after the jump back to the
+    start, so the progress term charges the progress lost: over an episode the progress terms sum to
+    `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999), and driving toward the
+    goal, crashing and driving again cannot earn more than reaching it. (An earlier draft that
+    zeroed this term on a respawn was exploited exactly that way.) Each term is in
+    `info["reward_terms"]`.
 
-        ## Starting State
-        The robot stands at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
-        With `start_noise_m` / `start_noise_yaw_deg` > 0 the pose is moved by a uniform draw from
-        `self.np_random` at each reset (at most that far in x, y and yaw); a respawn returns to the
-        episode's pose.
+    ## Starting State
+    The robot stands at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
+    With `start_noise_m` / `start_noise_yaw_deg` > 0 the pose is moved by a uniform draw from
+    `self.np_random` at each reset (at most that far in x, y and yaw); a respawn returns to the
+    episode's pose.
 
-        ## Episode End
-        - Terminated with `info["is_success"] = True` when the robot centre is within `goal_radius` of
-          the goal.
-        - On a collision: `collision="respawn"` (the paper's behaviour) applies the penalty and puts the
-          robot back at its start pose, and the episode goes on; `collision="terminate"` ends it.
-        - Truncated by the time limit of the registration (`max_episode_steps`, 500 steps = 50 s).
+    ## Episode End
+    - Terminated with `info["is_success"] = True` when the robot centre is within `goal_radius` of
+      the goal.
+    - On a collision: `collision="respawn"` (the paper's behaviour) applies the penalty and puts the
+      robot back at its start pose, and the episode goes on; `collision="terminate"` ends it.
+    - Truncated by the time limit of the registration (`max_episode_steps`, 500 steps = 50 s).
 
-        `info` also holds `collided`, `collisions` (count this episode), `ranges_m`, `goal_distance_m`,
-        `position` (x, y), `yaw` and `layout` (name).
+    `info` also holds `collided`, `collisions` (count this episode), `ranges_m`, `goal_distance_m`,
+    `position` (x, y), `yaw` and `layout` (name).
 
-        ## Arguments
-        | argument        | default     | meaning                                                        |
-        |-----------------|-------------|----------------------------------------------------------------|
-        | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
-        |                 |             | `"random"` (drawn at each reset), a `Layout`/dict, or a path   |
-        |                 |             | to a .json/.toml layout file (`Layout.from_file`)              |
-        | `random_spec`   | defaults    | `RandomLayoutSpec` (or its dict): what `"random"` draws        |
-        | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
-        | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
-        | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0; with `forward_speed`, a    |
-        |                 |             | wheel's speed `v + omega * track / 2` must stay within 0.9 m/s |
-        |                 |             | (90% of ctrlrange 25 rad/s x radius 0.04 m), what it tracks    |
-        | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
-        | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
-        | `ray_angle_deg` | 45          | angle of the outermost rays from the heading, in (0, 90]       |
-        | `n_rays`        | 3           | rangefinder rays, 1 to 64 (3: the paper's left, front, right)  |
-        | `previous_action` | False     | append the previous action to the observation                  |
-        | `goal_radius`   | the scene's | success radius (m), > 0; default: the `goal` site's radius (0.25) |
-        | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
-        | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
-        | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
-        | `reward`        | defaults    | `RewardWeights`                                                |
-        | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
-        | `render_mode`   | None        | `"rgb_array"`                                                  |
-        | `width/height`  | 320 x 240   | frame size in pixels                                           |
-        | `camera`        | `"top"`     | `"top"`, `"follow"` or any camera of the scene                 |
+    ## Arguments
+    | argument        | default     | meaning                                                        |
+    |-----------------|-------------|----------------------------------------------------------------|
+    | `layout`        | `"default"` | `"default"` (from the scene file), a name in `NAMED_LAYOUTS`,  |
+    |                 |             | `"random"` (drawn at each reset), a `Layout`/dict, or a path   |
+    |                 |             | to a .json/.toml layout file (`Layout.from_file`)              |
+    | `random_spec`   | defaults    | `RandomLayoutSpec` (or its dict): what `"random"` draws        |
+    | `collision`     | `"respawn"` | `"respawn"` or `"terminate"`                                  |
+    | `forward_speed` | 0.5         | commanded forward speed (m/s), > 0                             |
+    | `max_yaw_rate`  | 1.5         | turn rate (rad/s) at action 1, > 0; with `forward_speed`, a    |
+    |                 |             | wheel's speed `v + omega * track / 2` must stay within 0.9 m/s |
+    |                 |             | (90% of ctrlrange 25 rad/s x radius 0.04 m), what it tracks    |
+    | `d_min`         | 0.1         | danger distance (m): a ray below it is a collision             |
+    | `d_max`         | 1.5         | sensor range (m), > d_min                                      |
+    | `ray_angle_deg` | 45          | angle of the outermost rays from the heading, in (0, 90]       |
+    | `n_rays`        | 3           | rangefinder rays, 1 to 64 (3: the paper's left, front, right)  |
+    | `previous_action` | False     | append the previous action to the observation                  |
+    | `goal_radius`   | the scene's | success radius (m), > 0; default: the `goal` site's radius (0.25) |
+    | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
+    | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
+    | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
+    | `reward`        | defaults    | `RewardWeights`                                                |
+    | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
+    | `render_mode`   | None        | `"rgb_array"`                                                  |
+    | `width/height`  | 320 x 240   | frame size in pixels                                           |
+    | `camera`        | `"top"`     | `"top"`, `"follow"` or any camera of the scene                 |
 
-        `reset(options={"layout": ..., "start": (x, y, yaw), "goal": (x, y)})` overrides the layout, the
-        start pose or the goal for the episodes that follow (until another override). A layout given
-        here or to the constructor is checked: start and goal inside the arena and clear of every box
-        (by the robot's clearance), and joined by a collision-free path; else `ValueError`.
+    `reset(options={"layout": ..., "start": (x, y, yaw), "goal": (x, y)})` overrides the layout, the
+    start pose or the goal for the episodes that follow (until another override). A layout given
+    here or to the constructor is checked: start and goal inside the arena and clear of every box
+    (by the robot's clearance), and joined by a collision-free path; else `ValueError`.
 
-        ## Version History
-        - v1: 9 rays evenly over +-90 degrees and the previous action in the observation (`(13,)`):
-          what the ablation in docs/LEARNING.md found a policy needs to generalise. Physics, reward and
-          ends as in v0 (a range below `d_min` on any ray is a collision).
-        - v0: first version (the paper's observation).
+    ## Version History
+    - v1: 9 rays evenly over +-90 degrees and the previous action in the observation (`(13,)`):
+      the best of the sensors tried in the ablation of docs/LEARNING.md (success on fresh layouts of
+      the training world 0.65, against 0.43 with v0's three rays). Physics, reward and ends as in
+      v0 (a range below `d_min` on any ray is a collision).
+    - v0: first version (the paper's observation).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
