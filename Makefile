@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 TORCH  ?= torch==2.13.0
 ARGS   ?=
 
-.PHONY: train test lint bench study clean
+.PHONY: train test lint bench clean
 
 $(VENV)/.installed: pyproject.toml
 	@# MuJoCo renders offscreen through EGL (Mesa): install it where it is missing and we may.
@@ -32,6 +32,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python scripts/bench_env.py
 	$(BIN)/python scripts/bench_buffer.py
 	$(BIN)/python scripts/bench_train.py
+	$(BIN)/python scripts/bench_lockstep.py
 
 clean:
 	rm -rf $(VENV) *.egg-info
