@@ -31,7 +31,7 @@ from vcep_mj.buffer import (
 from vcep_mj.env import check_collision_mode
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
-from vcep_mj.scene import MAX_RAYS
+from vcep_mj.scene import MAX_RAY_ANGLE_DEG, MAX_RAYS
 
 NOISE_KINDS = ("gaussian", "ou")
 _TUPLES = ("hidden_sizes", "eval_layouts", "random_boxes", "random_box_half_m", "random_walls", "random_wall_length_m")
@@ -216,7 +216,7 @@ class Config:
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "policy_delay", 1, 1000)
         _integer(self, "n_rays", 1, MAX_RAYS)
-        _real(self, "ray_angle_deg", 0.0, 90.0)
+        _real(self, "ray_angle_deg", 0.0, MAX_RAY_ANGLE_DEG)
         if not isinstance(self.previous_action, bool):
             raise ValueError(f"previous_action must be true or false, got {self.previous_action!r}")
         _real(self, "target_noise", 0.0, math.inf, open_low=False)

@@ -21,7 +21,16 @@ from vcep_mj.layouts import (
     random_layout,
     resolve_layout_name,
 )
-from vcep_mj.scene import DEFAULT_SCENE, MODELS_DIR, RANGE_SENSORS, RAY_SITES, Scene, SceneBuilder, draw_rays
+from vcep_mj.scene import (
+    DEFAULT_SCENE,
+    MAX_RAY_ANGLE_DEG,
+    MODELS_DIR,
+    RANGE_SENSORS,
+    RAY_SITES,
+    Scene,
+    SceneBuilder,
+    draw_rays,
+)
 
 __all__ = [
     "PathPlanningEnv",
@@ -211,8 +220,8 @@ class PathPlanningEnv(gym.Env):
         for name, value in (("start_noise_m", start_noise_m), ("start_noise_yaw_deg", start_noise_yaw_deg)):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not (0 < ray_angle_deg <= 90):
-            raise ValueError(f"ray_angle_deg must be in (0, 90], got {ray_angle_deg!r}")
+        if not (0 < ray_angle_deg <= MAX_RAY_ANGLE_DEG):
+            raise ValueError(f"ray_angle_deg must be in (0, {MAX_RAY_ANGLE_DEG:g}], got {ray_angle_deg!r}")
         check_collision_mode(collision)
         if int(frame_skip) != frame_skip or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")

@@ -37,6 +37,8 @@ RANGE_SENSORS = ("range_left", "range_front", "range_right")
 OBSTACLE_PREFIX = "obstacle_"
 OBSTACLE_HEIGHT_M = 0.3
 MAX_RAYS = 64
+MAX_RAY_ANGLE_DEG = 90.0
+"""The widest the outermost rays may point from the heading (degrees): a ray never looks back."""
 
 _REQUIRED = {
     mujoco.mjtObj.mjOBJ_SITE: ("goal", *RAY_SITES),

@@ -8,6 +8,7 @@ acts for all K and one stacked update trains all K.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import warnings
@@ -44,13 +45,19 @@ def env_args(cfg: Config) -> dict[str, Any]:
     }
 
 
+@contextlib.contextmanager
+def _v0_is_meant():
+    """v0 with the config's sensors is what is meant: gymnasium's "v1 exists" note is not news."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
+        yield
+
+
 def make_env(cfg: Config, layout: str | None = None, **kwargs: Any) -> gym.Env:
     """The registered env with the run's layout, collision mode, time limit and sensors (`kwargs`
     override any env argument, e.g. `**vcep_mj.baseline.SENSORS` for the scripted rules)."""
     args = {"layout": layout or cfg.layout, "max_episode_steps": cfg.max_episode_steps, **env_args(cfg)}
-    with warnings.catch_warnings():
-        # v0 with the config's sensors is what is meant here; gymnasium's "v1 exists" note is not news.
-        warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
+    with _v0_is_meant():
         return gym.make(ENV_ID, **{**args, **kwargs})
 
 
@@ -65,8 +72,7 @@ def make_vector_env(cfgs: list[Config]) -> PathPlanningVectorEnv:
                     f"the envs of one vector env must share {name}: {value!r} != {args[name]!r} "
                     "(train such agents in separate groups, or with a list of single envs)"
                 )
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*is out of date. You should consider upgrading")
+    with _v0_is_meant():
         vec = gym.make_vec(
             ENV_ID,
             num_envs=len(cfgs),

@@ -101,7 +101,6 @@ class PathPlanningVectorEnv(VectorEnv):
         self._n_rays = first.n_rays
         self._elapsed = np.zeros(k, dtype=np.int64)
         self._prev_distance = np.zeros(k)
-        self._prev_action = np.zeros(k)
         self._collisions = np.zeros(k, dtype=np.int64)
         self._goal = np.zeros((k, 2))
         self._autoreset = np.zeros(k, dtype=bool)
@@ -170,10 +169,8 @@ class PathPlanningVectorEnv(VectorEnv):
         if stepping.size:
             self._step_batch(stepping, command[stepping], obs, reward, terminated, truncated, infos)
         else:  # every env was reset: the terms are there, set for none of them
-            none = np.zeros(k, dtype=bool)
-            terms = {name: np.zeros(k) for name in ("progress", "goal", "collision", "step")}
-            infos["reward_terms"] = {**terms, **{f"_{name}": none.copy() for name in terms}}
-            infos["_reward_terms"] = none
+            none = np.zeros(0, dtype=np.int64)
+            infos.update(self._reward_terms(none, {t: np.zeros(0) for t in ("progress", "goal", "collision", "step")}))
         for i in np.flatnonzero(resetting):
             obs[i], info = self._reset_one(int(i), None, {})
             infos = self._add_info(infos, info, int(i))
@@ -236,7 +233,6 @@ class PathPlanningVectorEnv(VectorEnv):
         info["position"] = np.array(info["position"])  # batched as (K, 2), as step does
         self._elapsed[i] = 0
         self._prev_distance[i] = env._prev_distance
-        self._prev_action[i] = 0.0
         self._collisions[i] = 0
         self._goal[i] = env.layout.goal
         return obs, info
@@ -315,7 +311,6 @@ class PathPlanningVectorEnv(VectorEnv):
         # The single env sums its terms as Python floats left to right, starting from 0.
         reward[idx] = progress + goal_term + collision_term + step_term
         self._prev_distance[idx] = distance
-        self._prev_action[idx] = command
         self._elapsed[idx] += 1
         terminated[idx] = term
         truncated[idx] = self._elapsed[idx] >= self._limit[idx]
@@ -334,37 +329,45 @@ class PathPlanningVectorEnv(VectorEnv):
         if first.previous_action:
             o[:, k_rays + 3] = command
         obs[idx] = o
-        self._set_infos(infos, idx, collided, ranges, distance, pos, axes, reached, envs)
+        infos.update(
+            self._batched(
+                idx,
+                {
+                    "collided": (collided, bool),
+                    "collisions": (self._collisions[idx], np.int64),
+                    "ranges_m": (ranges, np.float64),
+                    "goal_distance_m": (distance, np.float64),
+                    "position": (pos, np.float64),
+                    "yaw": (np.arctan2(axes[:, 1], axes[:, 0]), np.float64),
+                    "layout": (np.array([e.layout.name for e in envs], dtype=object), object),
+                    "is_success": (reached, bool),
+                },
+            )
+        )
         terms = {"progress": progress, "goal": goal_term, "collision": collision_term, "step": step_term}
+        infos.update(self._reward_terms(idx, terms))
+
+    def _reward_terms(self, idx: np.ndarray, terms: dict[str, np.ndarray]) -> dict[str, Any]:
+        """`info["reward_terms"]` (a dict of arrays with their masks) and its mask, set for `idx`."""
+        batched = self._batched(idx, {name: (value, np.float64) for name, value in terms.items()})
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[idx] = True
-        batched = {}
-        for name, value in terms.items():
-            full = np.zeros(self.num_envs)
-            full[idx] = value
-            batched[name], batched[f"_{name}"] = full, mask.copy()
-        infos["reward_terms"], infos["_reward_terms"] = batched, mask.copy()
+        return {"reward_terms": batched, "_reward_terms": mask}
 
-    def _set_infos(self, infos, idx, collided, ranges, distance, pos, axes, reached, envs) -> None:
+    def _batched(self, idx: np.ndarray, values: dict[str, tuple[np.ndarray, Any]]) -> dict[str, np.ndarray]:
+        """Infos the Gymnasium way: for each key an array over all K envs holding `value` at `idx`
+        (zeros, or None for objects, elsewhere) and `"_" + key`, which envs are set."""
         k = self.num_envs
         mask = np.zeros(k, dtype=bool)
         mask[idx] = True
-        values = {
-            "collided": (collided, bool),
-            "collisions": (self._collisions[idx], np.int64),
-            "ranges_m": (ranges, np.float64),
-            "goal_distance_m": (distance, np.float64),
-            "position": (pos, np.float64),
-            "yaw": (np.arctan2(axes[:, 1], axes[:, 0]), np.float64),
-            "layout": (np.array([e.layout.name for e in envs], dtype=object), object),
-            "is_success": (reached, bool),
-        }
+        out = {}
         for key, (value, dtype) in values.items():
             full = np.zeros((k, *np.shape(value)[1:]), dtype=dtype)
             if dtype is object:
                 full[:] = None
             full[idx] = value
-            infos[key], infos[f"_{key}"] = full, mask.copy()
+            out[key], out[f"_{key}"] = full, mask.copy()
+        return out
 
 
 @dataclass
