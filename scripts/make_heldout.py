@@ -7,7 +7,9 @@ the hand-made layouts below (a pocketed goal, a long wall with a gap at one end,
 away from the goal, dense clutter), and 20 layouts drawn from `HELDOUT_SPEC` with a seed stream of
 their own (training draws from `SeedSequence([run seed, episode, 0])`; these from
 `SeedSequence(HELDOUT_SEED)`), a wider distribution than training's: more and larger boxes, long
-walls, the straight line mostly blocked, any start heading. Rerunning writes the same files.
+walls, the straight line mostly blocked, any start heading. Every layout must be solvable from its
+start by the physics search of `vcep_mj.planner` with both env versions' sensors (a drawn layout
+that is not is replaced by a later draw; `scripts/check_layouts.py` shows the check). Rerunning writes the same files.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 from vcep_mj.cli import ArgumentParser
 from vcep_mj.fileio import atomic_write_json
 from vcep_mj.layouts import LAYOUTS_DIR, Box, Layout, RandomLayoutSpec, check_layout, random_layout
+from vcep_mj.planner import solvable
 
 ARENA_HALF_M = 2.5
 HELDOUT_SEED = 20261213
@@ -55,7 +58,9 @@ HAND_MADE = [
             Box(1.4, 0.9, 0.3, 0.4),
             Box(-1.0, -1.3, 0.45, 0.2),
         ),
-        (2.0, -2.0, math.radians(-45)),
+        # 1.4 m from the corner it faces: room for a U-turn (from (2, -2), 0.7 m, there was none and
+        # every episode crashed: scripts/check_layouts.py)
+        (1.5, -1.5, math.radians(-45)),
         (-2.0, 2.0),
         "heldout_facing_away",
     ),
@@ -84,11 +89,18 @@ HAND_MADE = [
 ]
 
 
-def drawn_layouts() -> list[Layout]:
+def drawn_layouts(count: int = HELDOUT_DRAWN, log=print) -> list[Layout]:
+    """`HELDOUT_DRAWN` layouts of `HELDOUT_SPEC` from their own seed stream, `heldout_gNN` the NN-th
+    draw; a draw the planner cannot solve from its start (with either env version's sensors) is
+    replaced by the next draw after the first `HELDOUT_DRAWN` (so the other names keep their layouts).
+    `count` < `HELDOUT_DRAWN`: only the first `count` of them."""
     rng = np.random.default_rng(np.random.SeedSequence(HELDOUT_SEED))
+    draws = [random_layout(rng, ARENA_HALF_M, HELDOUT_SPEC) for _ in range(HELDOUT_DRAWN)]
     out = []
-    for i in range(HELDOUT_DRAWN):
-        layout = random_layout(rng, ARENA_HALF_M, HELDOUT_SPEC)
+    for i, layout in enumerate(draws[:count]):
+        while not solvable(layout):
+            log(f"g{i + 1:02d}: the planner cannot solve a draw (start {tuple(round(v, 2) for v in layout.start)}), redrawn")
+            layout = random_layout(rng, ARENA_HALF_M, HELDOUT_SPEC)
         out.append(Layout(layout.boxes, layout.start, layout.goal, f"heldout_g{i + 1:02d}"))
     return out
 
@@ -132,6 +144,8 @@ def main() -> int:
     layouts = HAND_MADE + drawn_layouts()
     for layout in layouts:
         check_layout(layout, ARENA_HALF_M, require_path=True)
+        if not solvable(layout):
+            raise SystemExit(f"{layout.name}: the planner cannot solve it from its start (scripts/check_layouts.py)")
         atomic_write_json(folder / f"{layout.name}.json", layout.to_dict())
     from vcep_mj.layouts import NAMED_LAYOUTS
     from vcep_mj.scene import SceneBuilder

@@ -3,6 +3,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
 
     python scripts/sweep.py                        # the tuning sweep, into studies/sweep
     python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
+    python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -10,13 +11,15 @@ episodes) chose the `tuned` preset; `stability` (around `tuned`, 1000 episodes, 
 the stable-learning goal's measure) tries the stabilisers. Each configuration trains on `default` and is
 evaluated (deterministic) every 50 episodes; the table gives the final success (mean of the last 3
 evaluations), the area under the success curve, when a seed first reached 0.95 and whether it then
-stayed >= 0.80. Finished configurations are kept in `<out>/jobs/`: a stopped sweep is resumed by
+stayed >= 0.80. `generalise` (around `tuned`, 2000 episodes on `random`, validated every 250 episodes on
+20 fresh `random` layouts) asks what the random world needs. Finished configurations are kept in `<out>/jobs/`: a stopped sweep is resumed by
 running it again. docs/TUNING.md gets a section per sweep whose jobs exist.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import sys
@@ -58,43 +61,84 @@ STABILITY = {
     "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
     "rays9_prev_smooth": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "target_noise": 0.2},
 }
+# generalise: the learner around the `tuned` preset as it is now (v1's sensors, written out), trained
+# on `random` for the generalisation goal's 2000 episodes and validated on `random` (fresh layouts of
+# the training distribution from the evaluation seed stream): the held-out suite is never used here.
+GENERALISE_BASE = {**TUNED_3_RAYS, "n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True}
+GENERALISE = {
+    "tuned": {},
+    "noise_floor0.15": {"noise_min_std": 0.15},  # keeps exploring a world that keeps changing
+    "updates2": {"gradient_steps": 2},  # the random world is learned to only 0.56-0.74 in 2000 episodes
+    "c0_100k": {"buffer_c0": 100_000},  # the last ~500 episodes' layouts instead of ~100
+    "hidden128": {"hidden_sizes": [128, 128]},
+    "gamma0.995": {"gamma": 0.995},  # detours around a long wall last longer than 100 steps
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """One sweep: `rows` (overrides) around `base`, trained on `layout`, evaluated on `eval_layout`."""
+
+    base: dict
+    rows: dict
+    episodes: int
+    eval_episodes: int
+    out: Path
+    layout: str = "default"
+    eval_layout: str = "default"
+    eval_every: int = 50
+
+
 SWEEPS = {
-    # name: (base overrides, rows, episodes, evaluation episodes, default out folder)
-    "tuning": (TUNING_BASE, TUNING, 400, 10, Path("studies/sweep")),
-    "stability": (STABILITY_BASE, STABILITY, 1000, 20, Path("studies/sweep_stability")),
+    "tuning": Sweep(TUNING_BASE, TUNING, 400, 10, Path("studies/sweep")),
+    "stability": Sweep(STABILITY_BASE, STABILITY, 1000, 20, Path("studies/sweep_stability")),
+    "generalise": Sweep(
+        GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
+    ),
 }
 
 
 def sweep_jobs(name: str, seeds: int, episodes: int | None = None, only: list[str] | None = None) -> list[SweepJob]:
-    base, rows, default_episodes, eval_episodes, _ = SWEEPS[name]
+    sweep = SWEEPS[name]
     common = {
-        "episodes": episodes or default_episodes,
-        "eval_every": 50,
-        "eval_episodes": eval_episodes,
-        "eval_layouts": ["default"],
+        "episodes": episodes or sweep.episodes,
+        "eval_every": sweep.eval_every,
+        "eval_episodes": sweep.eval_episodes,
+        "eval_layouts": [sweep.eval_layout],
         "video": False,
     }
-    return [SweepJob(row, {**common, **base, **rows[row]}, list(range(seeds)), rows[row]) for row in only or rows]
+    if sweep.layout != "default":
+        common["layout"] = sweep.layout
+    return [
+        SweepJob(row, {**common, **sweep.base, **sweep.rows[row]}, list(range(seeds)), sweep.rows[row])
+        for row in only or sweep.rows
+    ]
 
 
 def section(name: str, results: dict, jobs: list[SweepJob], out: Path, command: str, minutes: float) -> list[str]:
-    base, _, _, _, _ = SWEEPS[name]
+    sweep = SWEEPS[name]
     job = jobs[0].overrides
     worker_min = sum(r["wall_s"] for r in results.values()) / 60
-    base_text = ", ".join(f"{k}={v}" for k, v in base.items())
+    base_text = ", ".join(f"{k}={v}" for k, v in sweep.base.items())
+    where = (
+        "Training and evaluation on the `default` layout only."
+        if sweep.layout == "default"
+        else f"Training on `{sweep.layout}`, validation on `{sweep.eval_layout}` (fresh layouts of the training "
+        "distribution, evaluation seed stream); no held-out layout is used."
+    )
     header = [
         f"## Sweep `{name}`",
         "",
         f"Generated by `{command}` on {platform.machine()}, {os.cpu_count()} cores ({minutes:.1f} min the "
         f"last invocation, which reuses finished jobs; the {len(results)} configurations took "
         f"{worker_min:.0f} min of worker time in all, "
-        f"jobs in `{out}/jobs`). Training and evaluation on the `default` layout only.",
+        f"jobs in `{out}/jobs`). {where}",
         "",
-        f"Base: {base_text}, the rest `Config()`; {job['episodes']} episodes, evaluation every 50 "
+        f"Base: {base_text}, the rest `Config()`; {job['episodes']} episodes, evaluation every {sweep.eval_every} "
         f"({job['eval_episodes']} deterministic episodes), {len(jobs[0].seeds)} seeds each.",
         "",
     ]
-    return header + summarise(results, [j.name for j in jobs]) + [""]
+    return header + summarise(results, [j.name for j in jobs], sweep.eval_layout) + [""]
 
 
 def main() -> int:
@@ -107,11 +151,11 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=None, help="default: the sweep's folder under studies/")
     p.add_argument("--table", type=Path, default=Path("docs/TUNING.md"))
     args = p.parse_args()
-    rows = SWEEPS[args.sweep][1]
+    rows = SWEEPS[args.sweep].rows
     bad = sorted(set(args.only or []) - set(rows))
     if bad:
         p.error(f"--only: {bad} are not rows of the {args.sweep} sweep; allowed: {list(rows)}")
-    out = args.out or SWEEPS[args.sweep][4]
+    out = args.out or SWEEPS[args.sweep].out
     t0 = time.perf_counter()
     run_sweep(sweep_jobs(args.sweep, args.seeds, args.episodes, args.only), out, workers=args.workers)
     minutes = (time.perf_counter() - t0) / 60
@@ -129,8 +173,8 @@ def main() -> int:
         "stability rows ran beside 2 to 5 other processes): it is not a speed measurement.",
         "",
     ]
-    for name, (_, _, _, _, default_out) in SWEEPS.items():
-        sweep_out = out if name == args.sweep else default_out
+    for name, sweep in SWEEPS.items():
+        sweep_out = out if name == args.sweep else sweep.out
         jobs = sweep_jobs(name, args.seeds, args.episodes if name == args.sweep else None)
         results = finished_jobs(jobs, sweep_out)
         if results:

@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vcep_mj import V1_OBSERVATION
 from vcep_mj.config import Config, build_config, preset, preset_names, read_config_file
 from vcep_mj.env import PathPlanningEnv
 from vcep_mj.errors import ConfigError
+from vcep_mj.planner import plan_layout
 from vcep_mj.layouts import (
     HELDOUT_LAYOUTS,
     HELDOUT_SUITE,
@@ -147,13 +149,21 @@ def test_heldout_suite_is_shipped_feasible_and_apart_from_training():
     assert Config(eval_layouts=HELDOUT_SUITE).eval_layouts == HELDOUT_SUITE
 
 
+def test_every_heldout_layout_is_solvable_by_this_robot():
+    # The physics search finds a collision-free way to the goal from each start (v1's nine rays
+    # include v0's three, so what v1 survives v0 does too). Without it a policy's success there is
+    # capped: heldout_facing_away once started 0.7 m from the corner it faced, no U-turn possible.
+    for name in HELDOUT_SUITE:
+        assert plan_layout(name, **V1_OBSERVATION).found, name
+
+
 def test_heldout_files_regenerate_identically():
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import make_heldout
     finally:
         sys.path.pop(0)
-    for layout in make_heldout.HAND_MADE + make_heldout.drawn_layouts()[:3]:
+    for layout in make_heldout.HAND_MADE + make_heldout.drawn_layouts(3):
         stored = json.loads((LAYOUTS_DIR / "heldout" / f"{layout.name}.json").read_text())
         assert Layout.from_dict(stored) == layout
 

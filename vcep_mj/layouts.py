@@ -261,14 +261,34 @@ def shortest_path_length(
     goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
     if blocked[start] or blocked[goal]:
         return math.inf
+    return _dijkstra(blocked, start, goal)[goal] * res_m
+
+
+def path_distance_field(
+    layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M, res_m: float = GRID_RESOLUTION_M
+) -> np.ndarray:
+    """The collision-free path length (m) from every cell of the inflated grid to the goal (inf
+    where blocked or cut off): `field[_cell(x), _cell(y)]`, the same grid as `occupancy_grid`."""
+    blocked, _ = occupancy_grid(layout, arena_half_m, clearance_m, res_m)
+    n = blocked.shape[0]
+    goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
+    if blocked[goal]:
+        return np.full(blocked.shape, np.inf)
+    return _dijkstra(blocked, goal) * res_m
+
+
+def _dijkstra(blocked: np.ndarray, source: tuple[int, int], target: tuple[int, int] | None = None) -> np.ndarray:
+    """Grid distances (in cells) from `source` on the 8-connected free cells; with `target`, it stops
+    once the target's distance is final (the rest of the array is then partial)."""
+    n = blocked.shape[0]
     dist = np.full(blocked.shape, np.inf)
-    dist[start] = 0.0
-    heap = [(0.0, start)]
+    dist[source] = 0.0
+    heap = [(0.0, source)]
     steps = [(dx, dy, math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
     while heap:
         d, (i, j) = heapq.heappop(heap)
-        if (i, j) == goal:
-            return d * res_m
+        if (i, j) == target:
+            return dist
         if d > dist[i, j]:
             continue
         for dx, dy, cost in steps:
@@ -276,7 +296,7 @@ def shortest_path_length(
             if 0 <= a < n and 0 <= b < n and not blocked[a, b] and d + cost < dist[a, b]:
                 dist[a, b] = d + cost
                 heapq.heappush(heap, (d + cost, (a, b)))
-    return math.inf
+    return dist
 
 
 def has_free_path(
