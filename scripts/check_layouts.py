@@ -66,7 +66,8 @@ def main() -> int:
         cells = []
         for s in args.sensors:
             r = check(name, SENSOR_SETS[s], args.starts)
-            found = f"yes ({r['steps']})" if r["found"] else ("**no** (exhausted)" if r["exhausted"] else "**no** (gave up)")
+            why = "exhausted" if r["exhausted"] else "gave up"
+            found = f"yes ({r['steps']})" if r["found"] else f"**no** ({why})"
             cells += [found, f"{r['jittered']:.1f}" if args.starts else "-"]
             if not r["found"]:
                 unsolvable.append(f"{layout_label(name)} ({s})")

@@ -99,7 +99,8 @@ def drawn_layouts(count: int = HELDOUT_DRAWN, log=print) -> list[Layout]:
     out = []
     for i, layout in enumerate(draws[:count]):
         while not solvable(layout):
-            log(f"g{i + 1:02d}: the planner cannot solve a draw (start {tuple(round(v, 2) for v in layout.start)}), redrawn")
+            start = tuple(round(v, 2) for v in layout.start)
+            log(f"g{i + 1:02d}: the planner cannot solve a draw (start {start}), redrawn")
             layout = random_layout(rng, ARENA_HALF_M, HELDOUT_SPEC)
         out.append(Layout(layout.boxes, layout.start, layout.goal, f"heldout_g{i + 1:02d}"))
     return out

@@ -11,9 +11,10 @@ episodes) chose the `tuned` preset; `stability` (around `tuned`, 1000 episodes, 
 the stable-learning goal's measure) tries the stabilisers. Each configuration trains on `default` and is
 evaluated (deterministic) every 50 episodes; the table gives the final success (mean of the last 3
 evaluations), the area under the success curve, when a seed first reached 0.95 and whether it then
-stayed >= 0.80. `generalise` (around `tuned`, 2000 episodes on `random`, validated every 250 episodes on
-20 fresh `random` layouts) asks what the random world needs. Finished configurations are kept in `<out>/jobs/`: a stopped sweep is resumed by
-running it again. docs/TUNING.md gets a section per sweep whose jobs exist.
+stayed >= 0.80. `generalise` (around `tuned`, 2000 episodes on `random`, validated every 250
+episodes on 20 fresh `random` layouts) asks what the random world needs. Finished configurations
+are kept in `<out>/jobs/`: a stopped sweep is resumed by running it again. docs/TUNING.md gets a
+section per sweep whose jobs exist.
 """
 
 from __future__ import annotations

@@ -16,7 +16,6 @@ from vcep_mj import V1_OBSERVATION
 from vcep_mj.config import Config, build_config, preset, preset_names, read_config_file
 from vcep_mj.env import PathPlanningEnv
 from vcep_mj.errors import ConfigError
-from vcep_mj.planner import plan_layout
 from vcep_mj.layouts import (
     HELDOUT_LAYOUTS,
     HELDOUT_SUITE,
@@ -28,6 +27,7 @@ from vcep_mj.layouts import (
     random_layout,
     segment_blocked,
 )
+from vcep_mj.planner import plan_layout
 
 ROOT = Path(__file__).resolve().parent.parent
 

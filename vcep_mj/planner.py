@@ -9,9 +9,10 @@ search answers with the physics itself: it steps a `PathPlanningEnv` (`collision
 the layout's start, tries `STEERING` commands held for `hold` control steps each, and keeps the
 first state it reaches in each cell of (x, y, heading), expanding first the state with the least
 path length to go (along the grid's collision-free paths, `layouts.path_distance_field`) plus
-`PATH_WEIGHT` times the distance driven (weighted A*). Found: a sequence of commands that reaches the goal in the same env,
-replayed to check it. Not found within `max_expansions`: the cells it could reach were exhausted
-(`exhausted=True`: no sequence of these commands exists at this resolution) or it gave up.
+`PATH_WEIGHT` times the distance driven (weighted A*). Found: a sequence of commands that reaches
+the goal in the same env, replayed to check it. Not found within `max_expansions`: the cells it
+could reach were exhausted (`exhausted=True`: no sequence of these commands exists at this
+resolution) or it gave up.
 
     from vcep_mj.planner import plan_layout
     result = plan_layout("heldout_pocket", n_rays=9, ray_angle_deg=90.0)
@@ -64,7 +65,8 @@ def _cell(env: PathPlanningEnv, cell_m: float, cell_yaw: float) -> tuple[int, in
     p = env.data.xpos[env.scene.robot_body]  # type: ignore[union-attr]
     rot = env.data.xmat[env.scene.robot_body]  # type: ignore[union-attr]
     yaw = math.atan2(rot[3], rot[0])
-    return (int(math.floor(p[0] / cell_m)), int(math.floor(p[1] / cell_m)), int(round(yaw / cell_yaw)) % round(2 * math.pi / cell_yaw))
+    turns = round(2 * math.pi / cell_yaw)
+    return int(math.floor(p[0] / cell_m)), int(math.floor(p[1] / cell_m)), round(yaw / cell_yaw) % turns
 
 
 def plan(
@@ -111,9 +113,7 @@ def plan(
     cell_yaw = math.radians(cell_yaw_deg)
     seen = {_cell(env, cell_m, cell_yaw)}
     # (path length to go, tie-break, state, prev distance, actions so far)
-    frontier: list[tuple[float, int, np.ndarray, float, list[float]]] = [
-        (to_go(), 0, save(), env._prev_distance, [])
-    ]
+    frontier: list[tuple[float, int, np.ndarray, float, list[float]]] = [(to_go(), 0, save(), env._prev_distance, [])]
     counter = expansions = 0
     while frontier and expansions < max_expansions:
         _, _, state, prev_distance, actions = heapq.heappop(frontier)
