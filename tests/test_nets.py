@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP
+from vcep_mj.nets import FAST_PATH_AVAILABLE, ROW_ALIGN, Adam, StackedMLP, padded_width
 
 
 def _autograd_grads(net: StackedMLP, x: torch.Tensor, grad_out: torch.Tensor):
@@ -51,6 +51,28 @@ def test_adam_matches_torch_optim(fused):
         ref.grad = grad.clone()
         ref_opt.step()
     torch.testing.assert_close(ours, ref.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_one_adam_call_for_all_rows_rounds_as_each_row_alone():
+    if not FAST_PATH_AVAILABLE:
+        pytest.skip("this torch lacks torch._fused_adam_")
+    # Rows padded to ROW_ALIGN floats: the stacked call and K calls on single rows agree bit for bit,
+    # for a row length (4673: DDPG's 64-64 actor) that is no multiple of any SIMD width.
+    net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in range(5)], tanh_output=True)
+    assert net.n_params == 4673 and net.flat.shape == (5, padded_width(4673)) and net.flat.shape[1] % ROW_ALIGN == 0
+    stacked = Adam(net.flat, lr=1e-3)
+    alone = [net.select(torch.tensor([k])) for k in range(5)]
+    alone_opts = [Adam(a.flat, lr=1e-3) for a in alone]
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(5):
+        grad = torch.zeros_like(net.flat)
+        grad[:, : net.n_params] = torch.randn(5, net.n_params, generator=gen)
+        stacked.step(net.flat, grad)
+        for k, (a, opt) in enumerate(zip(alone, alone_opts, strict=True)):
+            opt.step(a.flat, grad[k : k + 1].clone())
+    for k, a in enumerate(alone):
+        assert torch.equal(net.flat[k], a.flat[0]) and torch.equal(stacked.v[k], alone_opts[k].v[0])
+    assert not net.flat[:, net.n_params :].any()  # the padding stays zero
 
 
 def test_reference_forward_is_differentiable_and_matches_fast_path():

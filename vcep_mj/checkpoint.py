@@ -74,11 +74,12 @@ def agent_state(agent: DDPG, k: int = 0) -> dict:
     member = agent.members[k]
     state: dict = {"format": FORMAT, "version": VERSION, "config": member.cfg.to_dict()}
     state.update(obs_dim=agent.obs_dim, action_dim=agent.action_dim)
-    for name in _NETS:
-        state[name] = getattr(agent, name).flat[k].clone()
-    for name in ("actor_opt", "critic_opt"):
-        opt = getattr(agent, name)
-        state[name] = {"m": opt.m[k].clone(), "v": opt.v[k].clone(), "t": int(opt.steps[k])}
+    for name in _NETS:  # the parameters without the rows' padding (nets.ROW_ALIGN)
+        net = getattr(agent, name)
+        state[name] = net.flat[k, : net.n_params].clone()
+    for name, net in (("actor_opt", agent.actor), ("critic_opt", agent.critic)):
+        opt, n = getattr(agent, name), net.n_params
+        state[name] = {"m": opt.m[k, :n].clone(), "v": opt.v[k, :n].clone(), "t": int(opt.steps[k])}
     state.update(member.state_dict())
     return state
 
@@ -89,12 +90,12 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
     try:
         for name in _NETS:
             net, row = getattr(agent, name), state[name]
-            if not isinstance(row, torch.Tensor) or row.numel() != net.flat.shape[1]:
+            if not isinstance(row, torch.Tensor) or row.numel() != net.n_params:
                 raise ValueError(f"{name} parameters of shape {tuple(getattr(row, 'shape', ()))}")
         rows = {name: state[name].reshape(-1) for name in _NETS}
         opts = {}
-        for name in ("actor_opt", "critic_opt"):
-            s, width = state[name], getattr(agent, name).m.shape[1]
+        for name, net in (("actor_opt", agent.actor), ("critic_opt", agent.critic)):
+            s, width = state[name], net.n_params
             m, v, t = s["m"], s["v"], int(s["t"])
             if (
                 not (isinstance(m, torch.Tensor) and isinstance(v, torch.Tensor))
@@ -116,11 +117,11 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
         member.load_state_dict(backup)
         raise CheckpointError(f"checkpoint state is incomplete or malformed: {type(err).__name__}: {err}") from None
     for name, row in rows.items():
-        getattr(agent, name).flat[k].copy_(row)
+        getattr(agent, name).flat[k, : row.numel()].copy_(row)
     for name, (m, v, t) in opts.items():
         opt = getattr(agent, name)
-        opt.m[k].copy_(m)
-        opt.v[k].copy_(v)
+        opt.m[k, : m.numel()].copy_(m)
+        opt.v[k, : v.numel()].copy_(v)
         opt.steps[k] = float(t)
 
 

@@ -13,7 +13,11 @@ the reference path (`vcep_mj.ddpg` says so once). The tests check the hand-writt
 against autograd and `Adam` against `torch.optim.Adam`, on both paths.
 
 Shapes: parameters `(K, P)` (row k is agent k), weights `(K, out, in)` and biases `(K, 1, out)` are
-views into them, inputs `(K, B, in)`.
+views into them, inputs `(K, B, in)`. A row holds the `n_params` parameters followed by zeros up to
+a multiple of `ROW_ALIGN` floats, so that every row starts on the same SIMD lanes: then one fused
+Adam call over the whole `(K, P)` tensor rounds each agent's numbers exactly as a call on its row
+alone does (with an odd row length the kernel's vector and scalar tails fall differently and the
+last bits differ). One call instead of K saves about 0.4 ms per update at K = 30.
 """
 
 from __future__ import annotations
@@ -31,6 +35,14 @@ FAST_PATH_AVAILABLE = all(
     )
 )
 """Whether this torch has the private APIs of the fast path (see the module docstring)."""
+ROW_ALIGN = 64
+"""Rows of the parameter tensor are padded to a multiple of this many floats (256 bytes: a whole
+number of AVX-512 vectors, and of any narrower SIMD width)."""
+
+
+def padded_width(n_params: int) -> int:
+    """The row length that holds `n_params` parameters: the next multiple of `ROW_ALIGN`."""
+    return -(-n_params // ROW_ALIGN) * ROW_ALIGN
 
 
 class StackedMLP:
@@ -47,6 +59,8 @@ class StackedMLP:
             raise ValueError(f"layer sizes must be two or more positive integers, got {sizes}")
         self.sizes, self.k, self.tanh_output = list(sizes), len(generators), tanh_output
         self.n_layers = len(sizes) - 1
+        self.n_params = sum(i * o + o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+        pad = torch.zeros(padded_width(self.n_params) - self.n_params)
         rows = []
         for g in generators:
             row = []
@@ -54,10 +68,10 @@ class StackedMLP:
                 bound = 3e-3 if j == len(sizes) - 2 else 1.0 / math.sqrt(fan_in)
                 row.append(torch.empty(fan_out * fan_in).uniform_(-bound, bound, generator=g))
                 row.append(torch.empty(fan_out).uniform_(-bound, bound, generator=g))
-            rows.append(torch.cat(row))
+            rows.append(torch.cat([*row, pad]))
         # All parameters live in one (K, P) tensor, one row per agent (so Adam and the soft update
         # are a few ops on one tensor, and agent k is the row flat[k]); `params` are views into it:
-        # W0, b0, W1, b1, ...
+        # W0, b0, W1, b1, ..., then the padding (zeros: their gradient is 0, so they stay 0).
         self._set_flat(torch.stack(rows))
 
     def _set_flat(self, flat: torch.Tensor) -> None:
@@ -142,7 +156,7 @@ class StackedMLP:
         if self.tanh_output:
             g = torch.ops.aten.tanh_backward(g, acts[-1])  # g * (1 - tanh^2)
         if param_grad and self._grad is None:
-            self._grad = torch.empty_like(self.flat)
+            self._grad = torch.zeros_like(self.flat)  # the padding's gradient: 0, never written
             self._grad_views = self._views(self._grad)
         grad_in = None
         for j in range(self.n_layers - 1, -1, -1):
@@ -165,7 +179,7 @@ class StackedMLP:
     def _with_flat(self, flat: torch.Tensor) -> StackedMLP:
         other = object.__new__(StackedMLP)
         other.sizes, other.k, other.tanh_output = list(self.sizes), len(flat), self.tanh_output
-        other.n_layers = self.n_layers
+        other.n_layers, other.n_params = self.n_layers, self.n_params
         other._set_flat(flat)
         return other
 
@@ -193,13 +207,18 @@ class StackedMLP:
         self.flat.lerp_(online.flat, tau)
 
     def load_flat(self, flat: torch.Tensor) -> None:
-        """Copy parameters in: a `(K, P)` tensor like `flat`, or for one agent also its `(P,)` row."""
-        if not isinstance(flat, torch.Tensor) or flat.numel() != self.flat.numel() or flat.dim() not in (1, 2):
+        """Copy parameters in: `(K, n_params)` (without the padding) or `(K, P)` like `flat`, or for
+        one agent also its row of either length."""
+        if not isinstance(flat, torch.Tensor) or flat.dim() not in (1, 2):
             shape = tuple(flat.shape) if isinstance(flat, torch.Tensor) else type(flat).__name__
             raise ValueError(f"parameters of shape {shape} do not fit layer sizes {self.sizes} for {self.k} agent(s)")
-        if flat.dim() == 2 and flat.shape != self.flat.shape:
-            raise ValueError(f"parameters of shape {tuple(flat.shape)} do not fit {tuple(self.flat.shape)}")
-        self.flat.copy_(flat.view(self.flat.shape))
+        rows = flat.reshape(self.k, -1) if flat.numel() in (self.k * self.n_params, self.flat.numel()) else None
+        if rows is None or (flat.dim() == 2 and len(flat) != self.k):
+            raise ValueError(
+                f"parameters of shape {tuple(flat.shape)} do not fit layer sizes {self.sizes} for {self.k} agent(s) "
+                f"({self.n_params} parameters each)"
+            )
+        self.flat[:, : rows.shape[1]].copy_(rows)
 
 
 class Adam:
@@ -258,12 +277,16 @@ class Adam:
         if not fused:
             self._plain_step(param, grad)
             return
+        options = dict(
+            lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False
+        )
+        if len(self.steps) == 1 or bool((self.steps == self.steps[0]).all()):
+            # One call for all rows (equal step counts): the same numbers as row by row, as the rows
+            # are padded to whole SIMD vectors (module docstring).
+            torch._fused_adam_([param], [grad], [self.m], [self.v], [], [self.steps[:1]], **options)
+            return
         m, v, steps = self._rows
-        torch._fused_adam_(
-            list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps,
-            lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps,
-            amsgrad=False, maximize=False,
-        )  # fmt: skip
+        torch._fused_adam_(list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps, **options)
 
     def _plain_step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
         """`torch.optim.Adam`'s arithmetic (its for-loop implementation), row by row at once."""
@@ -275,7 +298,8 @@ class Adam:
         param.addcdiv_(self.m * step_size, denom, value=-1.0)
 
     def state_dict(self) -> dict:
-        """One agent's state (K = 1), as in checkpoint format 1: flat m and v, integer t."""
+        """One agent's state (K = 1): its rows of m and v (as long as the parameter rows it was made
+        for) and the integer step t. Checkpoints store m and v without the padding (`checkpoint`)."""
         if len(self.steps) != 1:
             raise ValueError("state_dict holds one agent; take rows of m, v and steps for a stack")
         return {"m": self.m[0].clone(), "v": self.v[0].clone(), "t": self.t}
