@@ -33,7 +33,7 @@ import numpy as np
 from vcep_mj.cli import ArgumentParser
 from vcep_mj.config import build_config
 from vcep_mj.fileio import atomic_write_text
-from vcep_mj.layouts import HELDOUT_SUITE
+from vcep_mj.layouts import HELDOUT_SUITE, layouts_digest
 from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep
 
 # What the policy sees (env arguments, see PathPlanningEnv); the paper's three rays first; the last
@@ -56,7 +56,10 @@ def ablation_section(results: dict[str, dict]) -> list[str]:
         "## Ablation: what the policy sees (trained on `random`)",
         "",
         "Chosen by the validation success (`random`: 20 fresh layouts of the training distribution per seed, "
-        "evaluation seed stream); the held-out suite is measured, not used to choose.",
+        "evaluation seed stream); the held-out suite is measured, not used to choose. The rows run as their "
+        "own jobs (all but the `generalise` job's) were measured on the suite before session 5, when "
+        "`heldout_facing_away` and `heldout_g16` could not be solved from their starts (docs/HELDOUT.md), capping "
+        "any policy there at 0 and about 0.2: 2 of 27 layouts, up to 0.07 of their suite means.",
         "",
         "| observation | env arguments | seeds | validation (`random`) | held-out suite mean | `default` | "
         "validation per seed | suite per seed | wall (s) |",
@@ -212,9 +215,12 @@ def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
     generalise = {"layout": "random", "episodes": episodes, "eval_every": episodes, "eval_episodes": 20}
     generalise["eval_layouts"] = ["random", *HELDOUT_SUITE]
     ablation_base = build_config(**ABLATION_BASE).to_dict()
+    # The held-out files changed once (session 5: two unsolvable layouts fixed): the generalise job
+    # records the suite it was measured on. The ablation's stored rows predate that (see its section).
+    suite = layouts_digest(HELDOUT_SUITE)
     return {
         "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
-        "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise)],
+        "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise, suite)],
         "ablation": [
             SweepJob(f"ablation_{name}", {**ablation_base, **generalise, **sensors, "video": False}, seeds[:3], sensors)
             for name, sensors in OBSERVATIONS.items()
@@ -229,7 +235,7 @@ def ablation_rows(jobs: dict[str, list[SweepJob]], results: dict[str, dict]) -> 
     for job in jobs["ablation"]:
         if job.name in results:
             rows[job.name] = results[job.name]
-        elif gen_job.name in results and job.overrides == gen_job.overrides:
+        elif gen_job.name in results and job.overrides == gen_job.overrides:  # on the suite of the generalise job
             r = results[gen_job.name]
             n = len(job.seeds)
             rows[job.name] = {**r, "evals": r["evals"][:n], "job": {**r["job"], "name": "generalise"}}

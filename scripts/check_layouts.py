@@ -4,6 +4,7 @@
     python scripts/check_layouts.py                      # the suite, both sensor sets, 10 jittered starts
     python scripts/check_layouts.py --layouts default my_layout.json --starts 0
     python scripts/check_layouts.py --write docs/HELDOUT.md
+    python scripts/check_layouts.py --random 40          # and 40 draws of the `tuned` training world
 
 A layout the search cannot solve from its start caps every policy's success there at 0, and a
 share of jittered starts it cannot solve caps it at that share: a benchmark should not ask for it.
@@ -20,10 +21,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.config import Config
+from vcep_mj.config import Config, build_config
 from vcep_mj.fileio import atomic_write_text
-from vcep_mj.layouts import HELDOUT_SUITE, layout_label, resolve_layout_name
+from vcep_mj.layouts import HELDOUT_SUITE, layout_label, random_layout, resolve_layout_name
 from vcep_mj.planner import SENSOR_SETS, plan_layout
 
 
@@ -48,6 +51,9 @@ def main() -> int:
     p.add_argument("--sensors", nargs="+", choices=list(SENSOR_SETS), default=list(SENSOR_SETS))
     p.add_argument("--starts", type=int, default=10, help="jittered starts per layout (0: only the nominal)")
     p.add_argument("--write", type=Path, default=None, help="also write the table to this Markdown file")
+    p.add_argument(
+        "--random", type=int, default=0, help="also this many draws of the `tuned` preset's training world (v1 sensors)"
+    )
     args = p.parse_args()
     if args.starts < 0:
         p.error(f"--starts must be >= 0, got {args.starts}")
@@ -73,8 +79,14 @@ def main() -> int:
                 unsolvable.append(f"{layout_label(name)} ({s})")
         lines.append(f"| {layout_label(name)} | " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
-    minutes = (time.perf_counter() - t0) / 60
     summary = f"Unsolvable from their start: {', '.join(unsolvable) if unsolvable else 'none'}."
+    if args.random:
+        # the training world of the default preset, drawn as an env draws it (seed stream 0 here)
+        cfg = build_config("tuned")
+        rng, spec = np.random.default_rng(0), cfg.random_spec()
+        solved = sum(plan_layout(random_layout(rng, 2.5, spec), **SENSOR_SETS["v1"]).found for _ in range(args.random))
+        summary += f" Training world (`tuned`, `random`): {solved} of {args.random} draws solvable from their start."
+    minutes = (time.perf_counter() - t0) / 60
     print(summary)
     if args.write:
         command = ("python scripts/check_layouts.py " + " ".join(sys.argv[1:])).strip()

@@ -226,3 +226,27 @@ def test_evaluate_script_takes_a_layout_file(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "baseline on " in out and "success " in out
     assert (tmp_path / "o" / "summary_room.json").is_file()
+
+
+def test_results_on_a_changed_layout_file_do_not_pass_for_the_new_one(tmp_path, monkeypatch):
+    import vcep_mj.layouts as layouts_module
+    from vcep_mj.fileio import atomic_write_json
+    from vcep_mj.layouts import layouts_digest
+    from vcep_mj.study.sweep import SweepJob, finished_jobs
+
+    names = ["default", "heldout_g01"]
+    before = layouts_digest(names)
+    assert layouts_digest(names) == before and layouts_digest(names[:1]) != before
+    job = SweepJob("generalise", {"episodes": 2}, [0], layouts=before)
+    (tmp_path / "jobs").mkdir()
+    atomic_write_json(tmp_path / "jobs" / "generalise.json", {"job": job.definition(), "evals": []})
+    assert set(finished_jobs([job], tmp_path)) == {"generalise"}
+    # the file of g01 changes (its start moves): the stored result no longer counts
+    old = NAMED_LAYOUTS["heldout_g01"]
+    moved = Layout(old.boxes, (old.start[0], old.start[1], old.start[2] + 0.5), old.goal, old.name)
+    monkeypatch.setitem(layouts_module.NAMED_LAYOUTS, "heldout_g01", moved)
+    assert layouts_digest(names) != before
+    assert finished_jobs([SweepJob("generalise", {"episodes": 2}, [0], layouts=layouts_digest(names))], tmp_path) == {}
+    # jobs without a digest are stored and matched as before (no `layouts` key)
+    plain = SweepJob("stable", {"episodes": 2}, [0])
+    assert "layouts" not in plain.definition()

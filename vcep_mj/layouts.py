@@ -10,6 +10,7 @@ circle can travel from start to goal without touching anything.
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import json
 import math
@@ -172,6 +173,17 @@ HELDOUT_LAYOUTS: tuple[str, ...] = tuple(n for n in NAMED_LAYOUTS if n.startswit
 HELDOUT_SUITE: tuple[str, ...] = ("default", *HELDOUT_LAYOUTS)
 """The held-out suite: layouts never trained on by default (`default` included: the training
 world is `random`), for measuring generalisation, never for choosing hyperparameters."""
+
+
+def layouts_digest(names: tuple[str, ...] | list[str]) -> str:
+    """A short SHA-256 of the boxes, starts and goals of the named layouts (`default` and `random`
+    stand for themselves): stored with results measured on them, so that a changed layout file
+    does not pass for the one they were measured on."""
+    h = hashlib.sha256()
+    for name in names:
+        layout = NAMED_LAYOUTS.get(name)
+        h.update(json.dumps(layout.to_dict() if layout is not None else name, sort_keys=True).encode())
+    return h.hexdigest()[:16]
 
 
 LAYOUT_NAMES: tuple[str, ...] = ("default", "random", *NAMED_LAYOUTS)

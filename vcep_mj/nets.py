@@ -277,9 +277,8 @@ class Adam:
         if not fused:
             self._plain_step(param, grad)
             return
-        options = dict(
-            lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0, eps=self.eps, amsgrad=False, maximize=False
-        )
+        options = {"lr": self.lr, "beta1": self.beta1, "beta2": self.beta2, "eps": self.eps}
+        options.update(weight_decay=0.0, amsgrad=False, maximize=False)
         if len(self.steps) == 1 or bool((self.steps == self.steps[0]).all()):
             # One call for all rows (equal step counts): the same numbers as row by row, as the rows
             # are padded to whole SIMD vectors (module docstring).

@@ -37,6 +37,14 @@ class SweepJob:
     overrides: dict
     seeds: list[int]
     varied: dict = dataclasses.field(default_factory=dict)  # what differs from the sweep's base
+    layouts: str | None = None  # `layouts.layouts_digest` of the evaluation layouts, where files may change
+
+    def definition(self) -> dict:
+        """What a stored result must have been run with to count as this job (`layouts` only if set)."""
+        out = dataclasses.asdict(self)
+        if self.layouts is None:
+            del out["layouts"]
+        return out
 
 
 def run_sweep_job(job: dict, out: str) -> dict:
@@ -81,7 +89,7 @@ def finished_jobs(jobs: list[SweepJob], out: Path) -> dict[str, dict]:
             result = json.loads(path.read_text()) if path.exists() else None
         except ValueError:
             result = None
-        if isinstance(result, dict) and result.get("job") == dataclasses.asdict(job):
+        if isinstance(result, dict) and result.get("job") == job.definition():
             done[job.name] = result
     return done
 
@@ -96,7 +104,7 @@ def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> d
     todo = [job for job in jobs if job.name not in done]
     log(f"{len(done)} configurations done, {len(todo)} to run")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(run_sweep_job, dataclasses.asdict(j), str(out)): j.name for j in todo}
+        futures = {pool.submit(run_sweep_job, j.definition(), str(out)): j.name for j in todo}
         for future in as_completed(futures):
             name = futures[future]
             done[name] = future.result()
