@@ -84,6 +84,27 @@ def make_vector_env(cfgs: list[Config]) -> PathPlanningVectorEnv:
     return vec.unwrapped
 
 
+VECTOR_ENV_MIN_K = 10
+"""From this many agents on, `training_envs` steps them in one vector env: its per-batch NumPy work
+pays for itself with enough envs (`scripts/bench_env.py`: 1.02x and 1.13x the env steps/s of K single
+envs at K = 10 and 30, 0.60x at K = 1)."""
+
+
+def training_envs(cfgs: list[Config]) -> PathPlanningVectorEnv | list[gym.Env]:
+    """The training envs of K agents for `train_episodes`: one vector env (`make_vector_env`) from
+    `VECTOR_ENV_MIN_K` agents on, else K single envs (`make_env`). Both compute the same bits."""
+    if len(cfgs) >= VECTOR_ENV_MIN_K:
+        return make_vector_env(cfgs)
+    return [make_env(c) for c in cfgs]
+
+
+def env_dims(envs: PathPlanningVectorEnv | list[gym.Env]) -> tuple[int, int]:
+    """(observation size, action size) of one env of `training_envs`' result."""
+    if isinstance(envs, PathPlanningVectorEnv):
+        return envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
+    return envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+
+
 def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
     """The env seed of one episode: a function of (run seed, episode, stream) only, so a resumed run
     sees the same episodes as an uninterrupted one. Stream 0 trains, 1 evaluates."""

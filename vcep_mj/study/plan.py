@@ -13,7 +13,7 @@ and the second halves of the `other` runs), instead of 3 sum(B) when every run s
 
 Jobs that train the same episodes (whatever their variant and seed) run as one group in one worker
 process (`group_jobs`): the group's agents are one stacked `DDPG` that steps their envs together (one
-vector env), one batched forward pass and one stacked update per env step
+vector env from `training.VECTOR_ENV_MIN_K` agents on), one batched forward pass and one stacked update per env step
 (`vcep_mj.training.train_episodes`). On the default 64-64 networks
 that is 1.77x the throughput of one seed at a time (`scripts/bench_lockstep.py`, README), and each
 agent computes exactly what it would alone: `tests/test_training.py` checks that bit for bit.

@@ -51,12 +51,12 @@ def run_sweep_job(job: dict, out: str) -> dict:
     """Train the seeds of one configuration in lockstep; the success curve of each seed."""
     from vcep_mj.config import Config
     from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import evaluate, make_env, make_vector_env, train_episodes
+    from vcep_mj.training import env_dims, evaluate, make_env, train_episodes, training_envs
 
     cfgs = [Config.from_dict({**job["overrides"], "seed": s}) for s in job["seeds"]]
-    envs = make_vector_env(cfgs)
+    envs = training_envs(cfgs)
     eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
-    agent = DDPG(envs.single_observation_space.shape[0], envs.single_action_space.shape[0], cfgs)
+    agent = DDPG(*env_dims(envs), cfgs)
     curves: list[dict[str, list]] = [{"episode": [], "success": [], "return": []} for _ in cfgs]
     evals: list[list] = [[] for _ in cfgs]
     t0 = time.perf_counter()

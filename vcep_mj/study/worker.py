@@ -22,7 +22,7 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
 
     from vcep_mj.checkpoint import read_file
     from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import evaluate, make_env, make_vector_env, train_episodes
+    from vcep_mj.training import env_dims, evaluate, make_env, train_episodes, training_envs
 
     code = code_fingerprint()  # the code that runs, read before it runs
     jobs = [Job(**d) for d in job_dicts]
@@ -31,8 +31,8 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
         raise ValueError("a group's jobs must cover the same episodes")
     cfgs = [job_config(j) for j in jobs]
     t0 = time.perf_counter()
-    envs = make_vector_env(cfgs)
-    obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
+    envs = training_envs(cfgs)
+    obs_dim, act_dim = env_dims(envs)
     agent = DDPG(obs_dim, act_dim, cfgs)  # the group's agents, stacked
     for k, job in enumerate(jobs):
         if job.start_checkpoint:
