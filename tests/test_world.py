@@ -21,6 +21,7 @@ from vcep_mj.layouts import (
     HELDOUT_SUITE,
     LAYOUTS_DIR,
     NAMED_LAYOUTS,
+    Box,
     Layout,
     RandomLayoutSpec,
     has_free_path,
@@ -250,3 +251,25 @@ def test_results_on_a_changed_layout_file_do_not_pass_for_the_new_one(tmp_path, 
     # jobs without a digest are stored and matched as before (no `layouts` key)
     plain = SweepJob("stable", {"episodes": 2}, [0])
     assert "layouts" not in plain.definition()
+
+
+def test_turn_room_keeps_starts_the_robot_can_turn_away_from():
+    from vcep_mj.layouts import has_turn_room
+
+    r = 0.5 / 1.5  # the env's tightest turn at its default speed and yaw rate
+    facing_wall = Layout((), (2.2, 0.0, 0.0), (-2.0, 0.0), "t")  # 0.3 m from the east wall, facing it
+    assert not has_turn_room(facing_wall, 2.5, r)
+    assert has_turn_room(Layout((), (1.2, 0.0, 0.0), (-2.0, 0.0), "t"), 2.5, r)
+    # along the wall (heading north) the circle on the arena side fits
+    assert has_turn_room(Layout((), (2.2, 0.0, math.pi / 2), (-2.0, 0.0), "t"), 2.5, r)
+    # boxes close on both sides leave no room either way
+    boxed = Layout((Box(0.0, 0.6, 1.0, 0.1), Box(0.0, -0.6, 1.0, 0.1)), (0.0, 0.0, 0.0), (2.0, 2.0), "t")
+    assert not has_turn_room(boxed, 2.5, r)
+    spec = Config(random_heading=True, random_walls=(0, 2), random_turn_room=True).random_spec()
+    rng = np.random.default_rng(3)
+    draws = [random_layout(rng, 2.5, spec, turn_radius_m=r) for _ in range(100)]
+    assert all(has_turn_room(d, 2.5, r) for d in draws)
+    # off (the default), the same spec draws starts without room too: what the option removes
+    plain = Config(random_heading=True, random_walls=(0, 2)).random_spec()
+    rng = np.random.default_rng(3)
+    assert not all(has_turn_room(random_layout(rng, 2.5, plain), 2.5, r) for _ in range(100))

@@ -101,6 +101,9 @@ class Config:
     """Random layouts: share whose straight start-goal line a box crosses."""
     random_heading: bool = RandomLayoutSpec.random_heading
     """Random layouts: start heading uniform (else facing the goal)."""
+    random_turn_room: bool = RandomLayoutSpec.turn_room
+    """Random layouts: only starts where a turning circle of the robot fits beside it
+    (`layouts.has_turn_room`): without it some starts face a wall too close to turn away from."""
     # ---- networks and optimisation
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden layer widths of actor and critic (the paper: two layers)."""
@@ -275,6 +278,7 @@ class Config:
             wall_length_m=(float(self.random_wall_length_m[0]), float(self.random_wall_length_m[1])),
             blocked_share=self.random_blocked_share,
             random_heading=self.random_heading,
+            turn_room=self.random_turn_room,
         )
 
     def evaluates_at(self, episode: int) -> bool:

@@ -264,6 +264,7 @@ class PathPlanningEnv(gym.Env):
                 f"max_yaw_rate={max_yaw_rate!r}"
             )
         self.goal_radius = self.builder.goal_radius_m if goal_radius is None else float(goal_radius)
+        self.turn_radius_m = self.forward_speed / self.max_yaw_rate  # the tightest turn (m)
         self.default_layout = self.builder.default_layout
         self.arena_half_m = self.builder.arena_half_m
         self.arena_diagonal_m = 2.0 * math.sqrt(2.0) * self.arena_half_m
@@ -340,7 +341,8 @@ class PathPlanningEnv(gym.Env):
             self._goal_override = _pose(options["goal"], 2, "goal")  # type: ignore[assignment]
 
         if self._layout_arg == "random":
-            layout = random_layout(self.np_random, self.arena_half_m, self.random_spec)
+            spec, turn = self.random_spec, self.turn_radius_m
+            layout = random_layout(self.np_random, self.arena_half_m, spec, turn_radius_m=turn)
         else:
             layout = self._layout_arg  # type: ignore[assignment]
         if self._start_override or self._goal_override:

@@ -351,6 +351,7 @@ class RandomLayoutSpec:
     | `blocked_share`   | 0.0          | share of layouts whose straight start-goal line a box crosses    |
     | `random_heading`  | False        | start yaw uniform in [-pi, pi) (else: facing the goal)           |
     | `min_start_goal_m`| 3.0          | least start-goal distance (m)                                    |
+    | `turn_room`       | False        | a turning circle fits beside the start (`has_turn_room`)         |
 
     Start and goal are uniform over the arena (0.3 m from its walls); boxes and walls keep 0.3 m
     beyond the robot clearance from both, and every layout has a collision-free path.
@@ -363,6 +364,7 @@ class RandomLayoutSpec:
     blocked_share: float = 0.0
     random_heading: bool = False
     min_start_goal_m: float = 3.0
+    turn_room: bool = False
 
     def __post_init__(self) -> None:
         for name in ("boxes", "walls", "box_half_m", "wall_length_m"):
@@ -399,15 +401,41 @@ def segment_blocked(layout: Layout, margin: float = 0.0) -> bool:
     return False
 
 
+TURN_MARGIN_M = 0.15
+"""Room beyond the robot's turning circle that `has_turn_room` asks for: the chassis' half width and
+the sensor mast ahead of the axle (0.1 m) plus `d_min` (0.1 m) of its outward ray, less overlap."""
+
+
+def has_turn_room(layout: Layout, arena_half_m: float, turn_radius_m: float) -> bool:
+    """Whether the robot can circle at its start: the disc of radius `turn_radius_m + TURN_MARGIN_M`
+    around the centre of its left or of its right tightest turn is free of walls and boxes. A robot
+    that can neither stop nor turn on the spot has no way out of a start without it (facing a wall
+    closer than a turning circle); with it, it can circle there and leave at any heading."""
+    x, y, yaw = layout.start
+    room = turn_radius_m + TURN_MARGIN_M
+    for side in (1.0, -1.0):
+        cx, cy = x - side * turn_radius_m * math.sin(yaw), y + side * turn_radius_m * math.cos(yaw)
+        if abs(cx) + room > arena_half_m or abs(cy) + room > arena_half_m:
+            continue
+        if all(
+            math.hypot(max(abs(cx - b.x) - b.half_x, 0.0), max(abs(cy - b.y) - b.half_y, 0.0)) >= room
+            for b in layout.boxes
+        ):
+            return True
+    return False
+
+
 def random_layout(
     rng: np.random.Generator,
     arena_half_m: float,
     spec: RandomLayoutSpec | None = None,
     max_tries: int = 200,
+    turn_radius_m: float = 0.0,
 ) -> Layout:
     """Draw a layout from `spec` (default `RandomLayoutSpec()`) with `rng` until it has a free
-    start-to-goal path (see `RandomLayoutSpec`). With the default spec the draws are those of
-    earlier versions, call for call."""
+    start-to-goal path (see `RandomLayoutSpec`) and, with `spec.turn_room`, room at the start for a
+    turn of `turn_radius_m` (`has_turn_room`; the env passes its own). With the default spec the
+    draws are those of earlier versions, call for call."""
     spec = spec or RandomLayoutSpec()
     limit = arena_half_m - 0.3
     keep_clear = ROBOT_CLEARANCE_M + 0.3
@@ -448,6 +476,8 @@ def random_layout(
             if box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear):
                 continue
             layout = Layout((*boxes, box), layout.start, layout.goal, "random")
+        if spec.turn_room and not has_turn_room(layout, arena_half_m, turn_radius_m):
+            continue
         if has_free_path(layout, arena_half_m):
             return layout
     raise RuntimeError(f"no feasible random layout in {max_tries} tries; loosen the box counts or sizes")
