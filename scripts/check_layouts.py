@@ -25,6 +25,7 @@ import numpy as np
 
 from vcep_mj.cli import ArgumentParser
 from vcep_mj.config import Config, build_config
+from vcep_mj.env import PathPlanningEnv
 from vcep_mj.fileio import atomic_write_text
 from vcep_mj.layouts import HELDOUT_SUITE, layout_label, random_layout, resolve_layout_name
 from vcep_mj.planner import SENSOR_SETS, plan_layout
@@ -84,7 +85,9 @@ def main() -> int:
         # the training world of the default preset, drawn as an env draws it (seed stream 0 here)
         cfg = build_config("tuned")
         rng, spec = np.random.default_rng(0), cfg.random_spec()
-        solved = sum(plan_layout(random_layout(rng, 2.5, spec), **SENSOR_SETS["v1"]).found for _ in range(args.random))
+        turn = PathPlanningEnv().turn_radius_m
+        draws = [random_layout(rng, 2.5, spec, turn_radius_m=turn) for _ in range(args.random)]
+        solved = sum(plan_layout(layout, **SENSOR_SETS["v1"]).found for layout in draws)
         summary += f" Training world (`tuned`, `random`): {solved} of {args.random} draws solvable from their start."
     minutes = (time.perf_counter() - t0) / 60
     print(summary)

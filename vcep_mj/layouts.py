@@ -437,6 +437,8 @@ def random_layout(
     turn of `turn_radius_m` (`has_turn_room`; the env passes its own). With the default spec the
     draws are those of earlier versions, call for call."""
     spec = spec or RandomLayoutSpec()
+    if spec.turn_room and not turn_radius_m > 0:
+        raise ValueError(f"random layouts with turn_room need the robot's turn radius > 0, got {turn_radius_m!r}")
     limit = arena_half_m - 0.3
     keep_clear = ROBOT_CLEARANCE_M + 0.3
     # Blocked or not is decided once per layout (redrawing it with each try would favour the kind
