@@ -244,6 +244,14 @@ def test_the_code_fingerprint_ignores_docstrings_and_comments_not_code_or_versio
     assert changed != base
     edit(scene, 'pos="-2 -2 0.045"', 'pos="-2 -2 0.05"')
     assert code_fingerprint(package, versions) != changed
+    changed = code_fingerprint(package, versions)
+    layout = tmp_path / "models" / "layouts" / "heldout" / "heldout_pocket.json"
+    layout.write_text(json.dumps(json.loads(layout.read_text())))  # formatting only
+    assert code_fingerprint(package, versions) == changed
+    moved = json.loads(layout.read_text())
+    moved["start"][0] += 0.1  # a held-out start moves: results measured on it no longer count
+    layout.write_text(json.dumps(moved))
+    assert code_fingerprint(package, versions) != changed
 
 
 def test_shipped_study_files_load():

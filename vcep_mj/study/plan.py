@@ -80,7 +80,8 @@ def normalised_xml(text: str) -> str:
 def code_fingerprint(package: Path | None = None, versions: dict[str, str] | None = None) -> str:
     """SHA-256 over what decides a job's numbers, stored with every job result: the normalised code
     of `_CODE_FILES` (a docstring or comment edit keeps it), the MJCF models without comments, the
-    versions of mujoco, torch, numpy and gymnasium, and the machine architecture."""
+    layout files (`models/layouts/`: the held-out suite, whatever their formatting), the versions of
+    mujoco, torch, numpy and gymnasium, and the machine architecture."""
     package = Path(__file__).resolve().parent.parent if package is None else Path(package)
     if versions is None:
         versions = {name: importlib.metadata.version(name) for name in _VERSIONED}
@@ -92,6 +93,9 @@ def code_fingerprint(package: Path | None = None, versions: dict[str, str] | Non
     for path in sorted((package.parent / "models").glob("*.xml")):
         h.update(path.name.encode())
         h.update(normalised_xml(path.read_text()).encode())
+    for path in sorted((package.parent / "models" / "layouts").rglob("*.json")):  # the held-out suite
+        h.update(path.name.encode())
+        h.update(json.dumps(json.loads(path.read_text()), sort_keys=True).encode())
     h.update(json.dumps(versions, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
