@@ -271,7 +271,8 @@ def main() -> int:
         f"({(time.perf_counter() - t0) / 60:.1f} min this invocation; worker time per job: {walls}; jobs kept "
         f"in `{args.out}/jobs`). The `tuned` preset, no other setting (the ablation varies what the policy "
         "sees); every seed run is reported. Worker times depend on how many processes shared the 2 cores "
-        "(the ablation rows ran beside four others): they are not speed measurements.",
+        "(the ablation rows of session 4 ran beside four others, this invocation's jobs beside each other): "
+        "they are not speed measurements.",
         "",
     ]
     if "stable" in results:

@@ -83,6 +83,22 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
     assert len(loaded.buffer) == len(agent.buffer) and loaded.env_steps == agent.env_steps
 
 
+def test_checkpoint_keeps_the_policy_average_and_older_files_load_without_it(tmp_path):
+    cfg = Config(seed=1, policy_average_tau=0.1, **TINY)
+    agent = DDPG(6, 1, cfg)
+    for ep in (1, 2, 3):
+        train_episode(make_env(cfg), agent, ep)
+    agent.save(tmp_path / "ckpt.pt")
+    loaded, _ = DDPG.load(tmp_path / "ckpt.pt")
+    assert torch.equal(loaded.actor_average.flat, agent.actor_average.flat)
+    assert not torch.equal(agent.actor_average.flat, agent.actor.flat)
+    state = torch.load(tmp_path / "ckpt.pt", weights_only=True)
+    del state["actor_average"]  # as written before the average existed
+    torch.save(state, tmp_path / "old.pt")
+    old, _ = DDPG.load(tmp_path / "old.pt")
+    assert torch.equal(old.actor_average.flat, agent.actor.flat)
+
+
 def _train(cfg, episodes, agent=None, start=1):
     env = make_env(cfg)
     agent = agent or DDPG(6, 1, cfg)
@@ -136,6 +152,7 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ({"target_noise": -0.1}, "target_noise must be a finite number in \\[0.0"),
         ({"target_noise_clip": 0.0}, "target_noise_clip"),
         ({"policy_delay": 0}, "policy_delay must be an integer in \\[1, 1000\\], got 0"),
+        ({"policy_average_tau": 1.5}, "policy_average_tau must be a finite number in \\[0.0, 1.0\\], got 1.5"),
     ],
 )
 def test_bad_config_is_rejected(kwargs, match):
@@ -190,6 +207,26 @@ def test_policy_delay_steps_actor_and_targets_every_nth_update():
         stepped = i % 3 == 0
         assert changed == {"actor": stepped, "critic": True, "actor_target": stepped, "critic_target": stepped}, i
         assert agent.actor_opt.steps[0] == i // 3 + 1 and agent.critic_opt.steps[0] == i + 1
+
+
+def test_policy_average_follows_the_actor_by_polyak_steps_and_acts_deterministically():
+    agent = DDPG(6, 1, Config(seed=0, policy_average_tau=0.25, policy_delay=2, learning_starts=0))
+    plain = DDPG(6, 1, Config(seed=0))
+    expected = agent.actor_average.flat.clone()
+    for i in range(4):
+        agent.update(_batch(seed=i))
+        plain.update(_batch(seed=i))
+        if i % 2 == 0:  # the actor stepped (policy_delay 2): avg <- 0.25 actor + 0.75 avg
+            expected = expected.lerp(agent.actor.flat, 0.25)
+        assert torch.equal(agent.actor_average.flat, expected), i
+    assert not torch.equal(agent.actor_average.flat, agent.actor.flat)
+    obs = np.linspace(0.1, 0.9, 6, dtype=np.float32)
+    avg = agent.actor_average.forward_numpy(obs.reshape(1, 1, 6))[0, 0]
+    online = agent.actor.forward_numpy(obs.reshape(1, 1, 6))[0, 0]
+    assert np.array_equal(agent.policy()(obs), avg) and not np.array_equal(avg, online)
+    # off (the default): the average is never stepped and the actor acts
+    assert torch.equal(plain.actor_average.flat, DDPG(6, 1, Config(seed=0)).actor.flat)
+    assert np.array_equal(plain.policy()(obs), plain.actor.forward_numpy(obs.reshape(1, 1, 6))[0, 0])
 
 
 @pytest.mark.parametrize("path", ["fast", "autograd"])

@@ -30,7 +30,7 @@ def _together(cfgs: list[Config], episodes: int, vector: bool = True) -> tuple[D
 def _same_agent(stack: DDPG, k: int, alone: DDPG) -> None:
     """Agent k of `stack` equals the K = 1 learner `alone`: rows, optimiser state, counters, RNGs, and
     the checkpoint it writes."""
-    for net in ("actor", "critic", "actor_target", "critic_target"):
+    for net in ("actor", "critic", "actor_target", "critic_target", "actor_average"):
         assert torch.equal(getattr(stack, net).flat[k : k + 1], getattr(alone, net).flat), net
     for opt in ("actor_opt", "critic_opt"):
         a, b = getattr(stack, opt), getattr(alone, opt)
@@ -56,8 +56,12 @@ def _rows(stats: list) -> list[tuple]:
 
 @pytest.mark.parametrize(
     "stabilisers",
-    [{}, {"max_grad_norm": 0.5}, {"target_noise": 0.2, "target_noise_clip": 0.3, "policy_delay": 2}],
-    ids=["plain", "clipped", "smoothed-delayed"],
+    [
+        {},
+        {"max_grad_norm": 0.5},
+        {"target_noise": 0.2, "target_noise_clip": 0.3, "policy_delay": 2, "policy_average_tau": 0.05},
+    ],
+    ids=["plain", "clipped", "smoothed-delayed-averaged"],
 )
 @pytest.mark.parametrize("vector", [True, False], ids=["vector-env", "single-envs"])
 def test_agents_in_lockstep_equal_agents_alone_bit_for_bit(stabilisers, vector):

@@ -7,6 +7,7 @@ reads (plain tensors, numbers, strings, lists and dicts: a checkpoint cannot run
 | `config`                                | the agent's `Config` as a dict                          |
 | `obs_dim`, `action_dim`                 | sizes of the env it was trained on                      |
 | `actor`, `critic`, `actor_target`, `critic_target` | flat parameter rows `(P,)`                   |
+| `actor_average`                         | the actor's Polyak average `(P,)`; absent in older files: the actor |
 | `actor_opt`, `critic_opt`               | Adam state: `m`, `v` `(P,)` and the step count `t`       |
 | `buffer`                                | `ReplayBuffer.state_dict()`: live rows, window, its RNG |
 | `rng`                                   | state of the agent's noise/warm-up generator            |
@@ -34,7 +35,7 @@ if TYPE_CHECKING:
 
 FORMAT = "vcep-mj-checkpoint"
 VERSION = 1
-_NETS = ("actor", "critic", "actor_target", "critic_target")
+_NETS = ("actor", "critic", "actor_target", "critic_target", "actor_average")
 
 
 def read_file(path: str | Path) -> dict:
@@ -88,6 +89,7 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
     """Load a checkpoint's state into agent k of `agent` (networks, optimisers, buffer, RNGs, counters)."""
     check(state, agent.obs_dim, agent.action_dim)
     try:
+        state = {**state, "actor_average": state.get("actor_average", state.get("actor"))}  # older files
         for name in _NETS:
             net, row = getattr(agent, name), state[name]
             if not isinstance(row, torch.Tensor) or row.numel() != net.n_params:

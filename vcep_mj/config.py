@@ -130,6 +130,11 @@ class Config:
     """Clip of the target-policy smoothing noise (action units)."""
     policy_delay: int = 1
     """Step the actor and the targets every N critic updates (a stabiliser; 1: every update, as in the paper)."""
+    policy_average_tau: float = 0.0
+    """Act deterministically (evaluation, `DDPG.policy`) with a Polyak average of the actor,
+    avg <- tau * actor + (1 - tau) * avg after every actor update, instead of the actor itself (a
+    stabiliser: a few bad updates move the average little; 0: off, as in the paper). Exploration
+    always acts with the actor."""
     autograd: bool = False
     """Compute updates with PyTorch autograd (the reference path: any new layer works at once) instead of
     the hand-written backward pass (the fast path, used when this torch has its private APIs)."""
@@ -224,6 +229,7 @@ class Config:
             raise ValueError(f"previous_action must be true or false, got {self.previous_action!r}")
         _real(self, "target_noise", 0.0, math.inf, open_low=False)
         _real(self, "target_noise_clip", 0.0, math.inf)
+        _real(self, "policy_average_tau", 0.0, 1.0, open_low=False)
         if self.max_grad_norm is not None:
             _real(self, "max_grad_norm", 0.0, math.inf)
         for name in ("capacity_ceiling", "other_switch_episode"):

@@ -43,6 +43,7 @@ class Networks:
     critic_target: StackedMLP
     actor_opt: Adam
     critic_opt: Adam
+    actor_average: StackedMLP  # the Polyak average that acts deterministically (`Config.policy_average_tau`)
 
     def select(self, index: torch.Tensor) -> Networks:
         """Copies of the rows `index` (to update some agents apart from the others)."""
@@ -298,7 +299,7 @@ class DDPG:
         "gradient_steps",
         "autograd",
         "max_grad_norm",
-    ) + ("target_noise", "target_noise_clip", "policy_delay")
+    ) + ("target_noise", "target_noise_clip", "policy_delay", "policy_average_tau")
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
         cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)
@@ -329,6 +330,7 @@ class DDPG:
             critic.copy(),
             Adam(actor.flat, first.actor_lr),
             Adam(critic.flat, first.critic_lr),
+            actor.copy(),
         )
         self.autograd = first.autograd or not FAST_PATH_AVAILABLE
         if not first.autograd and not FAST_PATH_AVAILABLE:
@@ -390,7 +392,9 @@ class DDPG:
                 out[j] = m.random_action()
         else:
             rows = None if len(agents) == len(self.members) else (agents[0] if len(agents) == 1 else agents)
-            policy = self.nets.actor.forward_numpy(obs.reshape(len(agents), 1, self.obs_dim), rows)[:, 0, :]
+            averaged = not explore and members[0].cfg.policy_average_tau > 0
+            net = self.nets.actor_average if averaged else self.nets.actor
+            policy = net.forward_numpy(obs.reshape(len(agents), 1, self.obs_dim), rows)[:, 0, :]
             if explore:
                 for j, m in enumerate(members):
                     out[j] = m.explore(policy[j])
@@ -459,6 +463,8 @@ class DDPG:
         target_noise = None if noise[0] is None else torch.from_numpy(np.stack(noise))  # type: ignore[arg-type]
         step = ddpg_update_autograd if self.autograd else ddpg_update
         td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm, target_noise, members[0].updates_actor)
+        if q_pi is not None and cfg.policy_average_tau > 0:
+            nets.actor_average.soft_update_from(nets.actor, cfg.policy_average_tau)
         for i, m in enumerate(members):
             m.last_td = (td, i)
             if q_pi is not None:
