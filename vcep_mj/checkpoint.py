@@ -121,10 +121,7 @@ def load_agent_state(agent: DDPG, state: dict, k: int = 0) -> None:
     for name, row in rows.items():
         getattr(agent, name).flat[k, : row.numel()].copy_(row)
     for name, (m, v, t) in opts.items():
-        opt = getattr(agent, name)
-        opt.m[k, : m.numel()].copy_(m)
-        opt.v[k, : v.numel()].copy_(v)
-        opt.steps[k] = float(t)
+        getattr(agent, name).set_row(k, m, v, t)
 
 
 def save(agent: DDPG, path: str | Path, k: int = 0, extra: dict | None = None) -> None:

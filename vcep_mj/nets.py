@@ -240,6 +240,13 @@ class Adam:
         self.m, self.v = m, v
         self.steps = steps.to(torch.float32)  # (K,): the fused kernel reads t from a tensor per row
         self._rows = (list(m.unbind(0)), list(v.unbind(0)), list(self.steps.unbind(0)))
+        self._steps_changed()
+
+    def _steps_changed(self) -> None:
+        """Note whether all rows have the same step count (then one fused call serves them all); every
+        write of `steps` other than `step`'s own increment must call this (`assign_rows`, `set_row`)."""
+        self._first_step = self.steps[:1]  # a view: follows the in-place increments
+        self._one_call = len(self.steps) == 1 or bool((self.steps == self.steps[0]).all())
 
     @staticmethod
     def stack(opts: list[Adam]) -> Adam:
@@ -269,6 +276,14 @@ class Adam:
     def assign_rows(self, index: torch.Tensor, other: Adam) -> None:
         """Copy the state of `other` (a `select` of this optimiser) back into rows `index`."""
         self.m[index], self.v[index], self.steps[index] = other.m, other.v, other.steps
+        self._steps_changed()
+
+    def set_row(self, k: int, m: torch.Tensor, v: torch.Tensor, t: int) -> None:
+        """Row k's state from a checkpoint: m and v (the first `m.numel()` entries) and step count t."""
+        self.m[k, : m.numel()].copy_(m)
+        self.v[k, : v.numel()].copy_(v)
+        self.steps[k] = float(t)
+        self._steps_changed()
 
     def step(self, param: torch.Tensor, grad: torch.Tensor, fused: bool = FAST_PATH_AVAILABLE) -> None:
         """One Adam step on each row of `param`, in place: PyTorch's fused kernel, or (`fused=False`)
@@ -279,10 +294,10 @@ class Adam:
             return
         options = {"lr": self.lr, "beta1": self.beta1, "beta2": self.beta2, "eps": self.eps}
         options.update(weight_decay=0.0, amsgrad=False, maximize=False)
-        if len(self.steps) == 1 or bool((self.steps == self.steps[0]).all()):
+        if self._one_call:
             # One call for all rows (equal step counts): the same numbers as row by row, as the rows
             # are padded to whole SIMD vectors (module docstring).
-            torch._fused_adam_([param], [grad], [self.m], [self.v], [], [self.steps[:1]], **options)
+            torch._fused_adam_([param], [grad], [self.m], [self.v], [], [self._first_step], **options)
             return
         m, v, steps = self._rows
         torch._fused_adam_(list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps, **options)
