@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from vcep_mj.cli import ArgumentParser
+from vcep_mj.config import preset
 from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep, summarise, write_table
 
 # tuning: the paper's learner with a long horizon and a replay buffer that keeps everything
@@ -76,6 +77,15 @@ GENERALISE = {
 }
 
 
+# averaging: the tuned preset as it is now, with and without a Polyak-averaged actor acting in the
+# evaluations; on `default` with the stable-learning goal's measure (5 seeds). Its `tuned` row is the
+# learning benchmark's `stable` job (scripts/bench_learning.py), the same settings.
+AVERAGING = {
+    "tuned": {},
+    "average0.001": {"policy_average_tau": 0.001},  # ~1000 updates, 5 to 10 episodes
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class Sweep:
     """One sweep: `rows` (overrides) around `base`, trained on `layout`, evaluated on `eval_layout`."""
@@ -96,6 +106,7 @@ SWEEPS = {
     "generalise": Sweep(
         GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
     ),
+    "averaging": Sweep(dict(preset("tuned")), AVERAGING, 1000, 20, Path("studies/sweep_averaging")),
 }
 
 
