@@ -4,6 +4,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py                        # the tuning sweep, into studies/sweep
     python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
     python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
+    python scripts/sweep.py --sweep averaging --seeds 5   # a Polyak-averaged policy, into studies/sweep_averaging
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -181,7 +182,8 @@ def main() -> int:
         "holds more seeds at >= 0.80 after first reaching 0.95 (the stable-learning goal) without a lower AUC. "
         "For `generalise` (written before its last rows finished): a row joins the preset if its final validation "
         "success (fresh `random` layouts, mean of the evaluations at 1500, 1750 and 2000 episodes) beats `tuned`'s "
-        "by at least 0.05 without a lower AUC; of several, the highest final. "
+        "by at least 0.05 without a lower AUC; of several, the highest final. For `averaging` (written before it "
+        "ran): the averaged policy joins the preset if it holds more seeds than `tuned` without a lower AUC. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
