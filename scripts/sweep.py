@@ -29,7 +29,6 @@ import time
 from pathlib import Path
 
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.config import preset
 from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep, summarise, write_table
 
 # tuning: the paper's learner with a long horizon and a replay buffer that keeps everything
@@ -78,9 +77,10 @@ GENERALISE = {
 }
 
 
-# averaging: the tuned preset as it is now, with and without a Polyak-averaged actor acting in the
-# evaluations; on `default` with the stable-learning goal's measure (5 seeds). Its `tuned` row is the
-# learning benchmark's `stable` job (scripts/bench_learning.py), the same settings.
+# averaging: the tuned preset as it was when this sweep ran (written out: the preset has since taken
+# the averaged policy from it), with and without a Polyak-averaged actor acting in the evaluations;
+# on `default` with the stable-learning goal's measure (5 seeds).
+AVERAGING_BASE = {**GENERALISE_BASE, "buffer_c0": 100_000, "random_turn_room": True}
 AVERAGING = {
     "tuned": {},
     "average0.001": {"policy_average_tau": 0.001},  # ~1000 updates, 5 to 10 episodes
@@ -107,7 +107,7 @@ SWEEPS = {
     "generalise": Sweep(
         GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
     ),
-    "averaging": Sweep(dict(preset("tuned")), AVERAGING, 1000, 20, Path("studies/sweep_averaging")),
+    "averaging": Sweep(AVERAGING_BASE, AVERAGING, 1000, 20, Path("studies/sweep_averaging")),
 }
 
 
