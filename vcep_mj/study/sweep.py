@@ -89,9 +89,25 @@ def finished_jobs(jobs: list[SweepJob], out: Path) -> dict[str, dict]:
             result = json.loads(path.read_text()) if path.exists() else None
         except ValueError:
             result = None
-        if isinstance(result, dict) and result.get("job") == job.definition():
+        if isinstance(result, dict) and _same_job(result.get("job"), job.definition()):
             done[job.name] = result
     return done
+
+
+def _same_job(stored: object, wanted: dict) -> bool:
+    """Whether a stored job definition is `wanted`: the same fields, and overrides that make the same
+    `Config` (a field added to `Config` later, at its default, leaves stored jobs valid: new settings
+    are off by default)."""
+    from vcep_mj.config import Config
+
+    if not isinstance(stored, dict) or set(stored) != set(wanted):
+        return False
+    if any(stored[k] != wanted[k] for k in wanted if k != "overrides"):
+        return False
+    try:
+        return Config.from_dict(stored["overrides"]).to_dict() == Config.from_dict(wanted["overrides"]).to_dict()
+    except (ValueError, TypeError):
+        return False
 
 
 def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> dict[str, dict]:
