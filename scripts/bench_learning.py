@@ -56,10 +56,12 @@ def ablation_section(results: dict[str, dict]) -> list[str]:
         "## Ablation: what the policy sees (trained on `random`)",
         "",
         "Chosen by the validation success (`random`: 20 fresh layouts of the training distribution per seed, "
-        "evaluation seed stream); the held-out suite is measured, not used to choose. The rows run as their "
-        "own jobs (all but the `generalise` job's) were measured on the suite before session 5, when "
+        "evaluation seed stream); the held-out suite is measured, not used to choose. The rows rays3, rays9 "
+        "and rays9_prev_smooth (session 4) were measured on the suite before session 5, when "
         "`heldout_facing_away` and `heldout_g16` could not be solved from their starts (docs/HELDOUT.md), capping "
-        "any policy there at 0 and about 0.2: 2 of 27 layouts, up to 0.07 of their suite means.",
+        "any policy there at 0 and about 0.2: 2 of 27 layouts, up to 0.07 of their suite means; rays9_prev "
+        "(session 4's `generalise` job, overwritten when the preset changed) ran again in session 5, on "
+        "today's suite. The validation column, which chose, is unaffected.",
         "",
         "| observation | env arguments | seeds | validation (`random`) | held-out suite mean | `default` | "
         "validation per seed | suite per seed | wall (s) |",
