@@ -61,7 +61,8 @@ def ablation_section(results: dict[str, dict]) -> list[str]:
         "`heldout_facing_away` and `heldout_g16` could not be solved from their starts (docs/HELDOUT.md), capping "
         "any policy there at 0 and about 0.2: 2 of 27 layouts, up to 0.07 of their suite means; rays9_prev "
         "(session 4's `generalise` job, overwritten when the preset changed) ran again in session 5, on "
-        "today's suite. The validation column, which chose, is unaffected.",
+        "today's suite, with code whose Adam rounds its last bits differently (one fused call, "
+        "`nets.ROW_ALIGN`): how far its validation moved from session 4's (README) is the noise of 3 seeds.",
         "",
         "| observation | env arguments | seeds | validation (`random`) | held-out suite mean | `default` | "
         "validation per seed | suite per seed | wall (s) |",
