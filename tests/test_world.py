@@ -273,3 +273,17 @@ def test_turn_room_keeps_starts_the_robot_can_turn_away_from():
     plain = Config(random_heading=True, random_walls=(0, 2)).random_spec()
     rng = np.random.default_rng(3)
     assert not all(has_turn_room(random_layout(rng, 2.5, plain), 2.5, r) for _ in range(100))
+
+
+def test_a_stored_sweep_job_stays_valid_when_config_gains_a_field(tmp_path):
+    from vcep_mj.fileio import atomic_write_json
+    from vcep_mj.study.sweep import SweepJob, finished_jobs
+
+    full = Config(episodes=2).to_dict()
+    job = SweepJob("row", full, [0])
+    (tmp_path / "jobs").mkdir()
+    older = {**job.definition(), "overrides": {k: v for k, v in full.items() if k != "policy_average_tau"}}
+    atomic_write_json(tmp_path / "jobs" / "row.json", {"job": older, "evals": []})
+    assert set(finished_jobs([job], tmp_path)) == {"row"}  # the field it lacks is at its default
+    other = SweepJob("row", {**full, "policy_average_tau": 0.01}, [0])
+    assert finished_jobs([other], tmp_path) == {}  # a setting that differs does not match
