@@ -17,7 +17,8 @@ views into them, inputs `(K, B, in)`. A row holds the `n_params` parameters foll
 a multiple of `ROW_ALIGN` floats, so that every row starts on the same SIMD lanes: then one fused
 Adam call over the whole `(K, P)` tensor rounds each agent's numbers exactly as a call on its row
 alone does (with an odd row length the kernel's vector and scalar tails fall differently and the
-last bits differ). One call instead of K saves about 0.4 ms per update at K = 30.
+last bits differ). `scripts/bench_lockstep.py` measured the update at K = 30 falling from 0.23 to
+0.17 ms per agent-step with it (README).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ resolution) or it gave up.
 
     from vcep_mj.planner import plan_layout
     result = plan_layout("heldout_pocket", n_rays=9, ray_angle_deg=90.0)
-    result.found, result.steps   # True, 61
+    result.found, result.steps   # True, 138 (this machine, mujoco 4.0.1)
 
 It is an oracle for the benchmark, not a policy: it knows the whole map and the exact physics.
 """
