@@ -86,6 +86,16 @@ AVERAGING = {
     "average0.001": {"policy_average_tau": 0.001},  # ~1000 updates, 5 to 10 episodes
 }
 
+# shaping: the `tuned` preset as it is now (written out), on `random` with the generalisation goal's
+# 2000 episodes and 5 seeds, validated on fresh `random` layouts: what the progress reward measures.
+SHAPING_BASE = {**AVERAGING_BASE, "policy_average_tau": 0.001}
+SHAPING = {
+    "tuned": {},
+    # The progress reward as path length around the boxes: a detour toward a wall's gap pays
+    # instead of costing (the held-out long wall and pocket need one; docs/LEARNING.md).
+    "geodesic": {"progress_metric": "geodesic"},
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -108,6 +118,7 @@ SWEEPS = {
         GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
     ),
     "averaging": Sweep(AVERAGING_BASE, AVERAGING, 1000, 20, Path("studies/sweep_averaging")),
+    "shaping": Sweep(SHAPING_BASE, SHAPING, 2000, 20, Path("studies/sweep_shaping"), "random", "random", 250),
 }
 
 

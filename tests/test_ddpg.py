@@ -153,6 +153,7 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
         ({"target_noise_clip": 0.0}, "target_noise_clip"),
         ({"policy_delay": 0}, "policy_delay must be an integer in \\[1, 1000\\], got 0"),
         ({"policy_average_tau": 1.5}, "policy_average_tau must be a finite number in \\[0.0, 1.0\\], got 1.5"),
+        ({"progress_metric": "l1"}, "progress_metric must be one of \\['euclidean', 'geodesic'\\], got 'l1'"),
     ],
 )
 def test_bad_config_is_rejected(kwargs, match):

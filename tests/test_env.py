@@ -12,7 +12,15 @@ from gymnasium.utils.env_checker import check_env
 import vcep_mj
 from vcep_mj.baseline import ScriptedPolicy
 from vcep_mj.env import PathPlanningEnv
-from vcep_mj.layouts import HELDOUT_LAYOUTS, NAMED_LAYOUTS, Box, Layout, has_free_path, shortest_path_length
+from vcep_mj.layouts import (
+    HELDOUT_LAYOUTS,
+    NAMED_LAYOUTS,
+    Box,
+    GeodesicField,
+    Layout,
+    has_free_path,
+    shortest_path_length,
+)
 
 EMPTY_CENTRE = {"boxes": [], "start": [0.0, 0.0, 0.0], "goal": [2.0, 2.0]}
 
@@ -185,18 +193,63 @@ def test_collision_respawns_robot_and_episode_goes_on():
     assert 10 <= t <= 16
 
 
-def test_progress_terms_of_an_episode_telescope_so_crashing_cannot_pay():
-    env = PathPlanningEnv(collision="respawn")
+@pytest.mark.parametrize("metric", ["euclidean", "geodesic"])
+def test_progress_terms_of_an_episode_telescope_so_crashing_cannot_pay(metric):
+    env = PathPlanningEnv(collision="respawn", progress_metric=metric)
     layout = {"boxes": [[1.0, 0.0, 0.1, 1.0]], "start": [0.0, 0.0, 0.0], "goal": [2.0, 0.0]}
     _, info = env.reset(options={"layout": layout})
-    d0 = info["goal_distance_m"]
+    d0, p0 = info["goal_distance_m"], env._prev_potential
     progress, collisions = 0.0, 0
     for _ in range(60):  # straight into the wall, again and again
         _, _, _, _, info = env.step(np.array([0.0]))
         progress += info["reward_terms"]["progress"]
         collisions += info["collided"]
     assert collisions >= 3
-    assert progress == pytest.approx(env.weights.progress * (d0 - info["goal_distance_m"]), abs=1e-9)
+    assert progress == pytest.approx(env.weights.progress * (p0 - env._prev_potential), abs=1e-9)
+    if metric == "euclidean":
+        assert progress == pytest.approx(env.weights.progress * (d0 - info["goal_distance_m"]), abs=1e-9)
+    else:  # the way to the goal leads around the wall's end: longer than the straight line
+        assert p0 > d0 + 1.0
+
+
+# A wall from the arena's west wall to x = 1.5 between the robot and the goal: the way around its east end.
+LONG_WALL = Layout((Box(-0.5, 0.0, 2.0, 0.05),), (-1.0, -0.6, 0.0), (-2.0, 1.0), "long_wall_test")
+
+
+def test_geodesic_field_of_an_empty_arena_is_the_straight_distance():
+    field = GeodesicField.of(Layout((), (0.0, 0.0, 0.0), (2.0, 2.0)), 2.5)
+    points = np.array([[-2.0, -2.0], [0.0, 0.0], [2.0, -2.0], [1.5, 2.0], [-2.3, 1.0]])
+    straight = np.hypot(*(points - [2.0, 2.0]).T)
+    # 8-connected grid paths are at most 8.3% longer than the straight line (22.5 degrees off a grid
+    # axis); the goal and the points sit up to half a 0.1 m cell from the centres.
+    value = field.at(points)
+    assert np.all(value >= straight - 0.1) and np.all(value <= 1.083 * straight + 0.1)
+
+
+def test_geodesic_field_goes_around_a_long_wall_and_keeps_its_sides_apart():
+    field = GeodesicField.of(LONG_WALL, 2.5)
+    # From (-2, -1) around the wall's end, grown by 0.1 m: (1.6, -0.15) and (1.6, 0.15), to (-2, 1).
+    around = math.hypot(3.6, 0.85) + 0.3 + math.hypot(3.6, 0.85)
+    value = field.at(np.array([[-2.0, -1.0]]))[0]
+    assert around - 0.1 <= value <= 1.083 * around + 0.1
+    # Inside the grown wall (|y| < 0.15) the field is that of the side the point is on.
+    below, in_wall_below, in_wall_above, above = field.at(np.array([[-2.0, y] for y in (-0.3, -0.12, 0.12, 0.3)]))
+    assert abs(in_wall_below - below) < 0.3 and abs(in_wall_above - above) < 0.3 and below - above > 5.0
+
+
+def test_geodesic_progress_pays_the_detour_that_the_straight_distance_charges():
+    progress = {}
+    for metric in ("euclidean", "geodesic"):
+        env = PathPlanningEnv(layout=LONG_WALL, progress_metric=metric)
+        env.reset(seed=0)
+        progress[metric] = 0.0
+        for _ in range(20):  # 1 m east, toward the wall's end, away from the goal
+            _, _, _, _, info = env.step(np.array([0.0]))
+            assert not info["collided"]
+            progress[metric] += info["reward_terms"]["progress"]
+    # Straight: from 1.89 m to 2.56 m from the goal; around the wall: about 1 m nearer.
+    assert progress["euclidean"] == pytest.approx(-5.0 * (math.hypot(2.0, 1.6) - math.hypot(1.0, 1.6)), abs=0.2)
+    assert progress["geodesic"] == pytest.approx(5.0 * 1.0, abs=0.6)
 
 
 def test_collision_terminates_when_configured():
@@ -337,6 +390,7 @@ def test_out_of_range_action_is_clipped():
         ({"n_rays": 0}, r"n_rays must be an integer in \[1, 64\], got 0"),
         ({"n_rays": 2.5}, "n_rays"),
         ({"previous_action": "yes"}, "previous_action must be True or False"),
+        ({"progress_metric": "manhattan"}, r"progress_metric must be one of \['euclidean', 'geodesic'\]"),
     ],
 )
 def test_bad_arguments_are_rejected(kwargs, match):

@@ -28,8 +28,13 @@ def _steer(rng: np.random.Generator, n: int, obs: np.ndarray | None = None, n_ra
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{}, {"collision": "terminate"}, {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True}],
-    ids=["respawn", "terminate", "v1-sensors"],
+    [
+        {},
+        {"collision": "terminate"},
+        {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
+        {"progress_metric": "geodesic"},
+    ],
+    ids=["respawn", "terminate", "v1-sensors", "geodesic"],
 )
 def test_each_env_computes_what_a_single_env_computes(kwargs):
     n, limit = 4, 60

@@ -14,6 +14,7 @@ from gymnasium import spaces
 from vcep_mj._mj import mujoco
 from vcep_mj.layouts import (
     NAMED_LAYOUTS,
+    GeodesicField,
     Layout,
     RandomLayoutSpec,
     check_layout,
@@ -46,6 +47,11 @@ COLLISION_MODES = ("respawn", "terminate")
 TRACKED_SHARE = 0.9
 """Share of a wheel servo's range (ctrlrange x wheel radius: 1 m/s) the env lets a wheel use; up to it
 the tests measure forward speed within 5% and turn rate within 10% of the commands."""
+
+
+PROGRESS_METRICS = ("euclidean", "geodesic")
+"""What the progress reward measures: the straight goal distance (the paper's), or the path length
+around the boxes (`layouts.GeodesicField`), which pays a detour that the straight distance charges."""
 
 
 def _is_real(value: Any) -> bool:
@@ -117,8 +123,12 @@ class PathPlanningEnv(gym.Env):
 
     ## Rewards
     `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
-    with `d` the goal distance in metres. On a respawn, `d` is the distance after the jump back to the
-    start, so the progress term charges the progress lost: over an episode the progress terms sum to
+    with `d` the goal distance in metres; with `progress_metric="geodesic"`, `d` is instead the length
+    of the shortest path around the boxes from the robot to the goal (`layouts.GeodesicField`: a
+    grid path, 0.1 m cells, boxes grown by 0.1 m), so that driving along a wall towards its gap earns
+    what the straight distance would charge (the distance reward of PointNav in Habitat, Savva et al.
+    2019). The observation keeps the straight distance. On a respawn, `d` is the distance after the
+    jump back to the start, so the progress term charges the progress lost: over an episode the progress terms sum to
     `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999), and driving toward the
     goal, crashing and driving again cannot earn more than reaching it. (An earlier draft that
     zeroed this term on a respawn was exploited exactly that way.) Each term is in
@@ -162,6 +172,7 @@ class PathPlanningEnv(gym.Env):
     | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
     | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
     | `reward`        | defaults    | `RewardWeights`                                                |
+    | `progress_metric` | `"euclidean"` | `"euclidean"` or `"geodesic"`: what the progress term measures |
     | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
     | `render_mode`   | None        | `"rgb_array"`                                                  |
     | `width/height`  | 320 x 240   | frame size in pixels                                           |
@@ -199,6 +210,7 @@ class PathPlanningEnv(gym.Env):
         start_noise_yaw_deg: float = 0.0,
         random_spec: RandomLayoutSpec | dict[str, Any] | None = None,
         reward: RewardWeights | None = None,
+        progress_metric: str = "euclidean",
         model_path: str | Path | None = None,
         render_mode: str | None = None,
         width: int = 320,
@@ -223,6 +235,8 @@ class PathPlanningEnv(gym.Env):
         if not (0 < ray_angle_deg <= MAX_RAY_ANGLE_DEG):
             raise ValueError(f"ray_angle_deg must be in (0, {MAX_RAY_ANGLE_DEG:g}], got {ray_angle_deg!r}")
         check_collision_mode(collision)
+        if progress_metric not in PROGRESS_METRICS:
+            raise ValueError(f"progress_metric must be one of {list(PROGRESS_METRICS)}, got {progress_metric!r}")
         if int(frame_skip) != frame_skip or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -240,6 +254,8 @@ class PathPlanningEnv(gym.Env):
         self.start_noise_m = float(start_noise_m)
         self.start_noise_yaw = math.radians(start_noise_yaw_deg)
         self.weights = reward or RewardWeights()
+        self.progress_metric = progress_metric
+        self._field: GeodesicField | None = None  # the potential of the geodesic progress, per layout
         if isinstance(random_spec, dict):
             random_spec = RandomLayoutSpec(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in random_spec.items()}
@@ -285,7 +301,7 @@ class PathPlanningEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         low = np.array([0.0] * self.n_rays + [0, -1, -1] + [-1] * self.previous_action, dtype=np.float32)
         self.observation_space = spaces.Box(low, np.ones(low.shape, dtype=np.float32), dtype=np.float32)
-        self._prev_distance = 0.0
+        self._prev_potential = 0.0
         self._prev_action = 0.0
         self._collisions = 0
 
@@ -322,6 +338,10 @@ class PathPlanningEnv(gym.Env):
             if self._renderer is not None:  # a renderer is bound to its model
                 self._renderer.close()
                 self._renderer = None
+        if self.progress_metric == "geodesic" and (
+            self._field is None or (layout.boxes, layout.goal) != (self.layout.boxes, self.layout.goal)
+        ):
+            self._field = GeodesicField.of(layout, self.arena_half_m)
         self.layout = layout
         self.scene.model.site_pos[self.scene.goal_site, :2] = layout.goal
 
@@ -358,7 +378,7 @@ class PathPlanningEnv(gym.Env):
         self._place_robot()
         self._collisions = 0
         self._prev_action = 0.0
-        self._prev_distance = self._goal_distance()
+        self._prev_potential = self._potential(self._goal_distance())
         obs, ranges, distance = self._observe()
         return obs, self._info(ranges, distance, collided=False)
 
@@ -401,8 +421,9 @@ class PathPlanningEnv(gym.Env):
                 distance = self._goal_distance()  # the progress term below charges the jump back
             else:
                 terminated = True
-        terms = reward_terms(self.weights, self._prev_distance - distance, reached, collided)
-        self._prev_distance = distance
+        potential = self._potential(distance)
+        terms = reward_terms(self.weights, self._prev_potential - potential, reached, collided)
+        self._prev_potential = potential
         obs, ranges, distance = self._observe(ranges)
         info = self._info(ranges, distance, collided)
         info["reward_terms"] = terms
@@ -486,6 +507,14 @@ class PathPlanningEnv(gym.Env):
         dx, dy = self.layout.goal[0] - p[0], self.layout.goal[1] - p[1]
         return math.sqrt(dx * dx + dy * dy)
 
+    def _potential(self, distance: float) -> float:
+        """What the progress term measures (m): the goal `distance`, or the path length around the
+        boxes (`progress_metric="geodesic"`)."""
+        if self._field is None:
+            return distance
+        assert self.scene is not None
+        return float(self._field.at(self.scene.data.xpos[self.scene.robot_body][None, :2])[0])
+
     def _observe(self, ranges: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
         """Observation, the clipped ranges (read unless given) and the goal distance (m)."""
         assert self.scene is not None
@@ -529,7 +558,8 @@ class PathPlanningEnv(gym.Env):
 
 def reward_terms(weights: RewardWeights, progress_m: float, reached: bool, collided: bool) -> dict[str, float]:
     """The reward of one step, term by term (their sum is the reward): `progress_m` is the goal
-    distance gained in the step (negative when it grew, as after a respawn)."""
+    distance (or, with `progress_metric="geodesic"`, path length) gained in the step (negative when
+    it grew, as after a respawn)."""
     return {
         "progress": weights.progress * progress_m,
         "goal": weights.goal_bonus if reached else 0.0,

@@ -311,6 +311,90 @@ def _dijkstra(blocked: np.ndarray, source: tuple[int, int], target: tuple[int, i
     return dist
 
 
+GEODESIC_RESOLUTION_M = 0.1
+"""Grid cell (m) of `GeodesicField` (a 50 x 50 grid in the 5 m arena: ~10 ms to build)."""
+GEODESIC_CLEARANCE_M = 0.1
+"""Inflation (m) of the boxes in `GeodesicField`: below the robot's clearance, so every gap that the
+free-path check (0.15 m on a 0.05 m grid) lets through stays open on the coarser grid, and above
+half a cell, so that no 0.1 m wall falls between cell centres."""
+
+
+@dataclass(frozen=True)
+class GeodesicField:
+    """The path length (m) around the boxes from every point of the arena to a layout's goal: the
+    potential of the env's `progress_metric="geodesic"` (the progress reward of a detour).
+
+    `values[i, j]` is the 8-connected grid path length from the centre of cell (i, j) (x index,
+    y index) to the goal's cell, on the grid of `occupancy_grid` with the boxes inflated by
+    `GEODESIC_CLEARANCE_M`. A blocked cell (or one cut off from the goal) holds the value of the
+    nearest reachable cell centre plus the straight distance to it, so the field is finite and
+    continuous where the robot can be, and a wall's two sides never mix. `at` interpolates
+    bilinearly between cell centres.
+    """
+
+    values: np.ndarray
+    origin_m: float  # coordinate of the first cell centre, on both axes
+    res_m: float
+
+    @classmethod
+    def of(
+        cls,
+        layout: Layout,
+        arena_half_m: float,
+        clearance_m: float = GEODESIC_CLEARANCE_M,
+        res_m: float = GEODESIC_RESOLUTION_M,
+    ) -> GeodesicField:
+        blocked, centres = occupancy_grid(layout, arena_half_m, clearance_m, res_m)
+        n = blocked.shape[0]
+        goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
+        if blocked[goal]:
+            raise ValueError(
+                f"the goal {layout.goal} of layout {layout.name!r} is inside a box grown by {clearance_m} m"
+            )
+        values = _dijkstra(blocked, goal) * res_m
+        known = np.isfinite(values)
+        if not known.all():
+            xs, ys = np.meshgrid(centres, centres, indexing="ij")
+            # The nearest reachable centre of a blocked point lies on the rim of the reachable cells.
+            padded = np.pad(~known, 1, constant_values=False)
+            rim = known & (
+                padded[:-2, 1:-1]
+                | padded[2:, 1:-1]
+                | padded[1:-1, :-2]
+                | padded[1:-1, 2:]
+                | padded[:-2, :-2]
+                | padded[2:, 2:]
+                | padded[:-2, 2:]
+                | padded[2:, :-2]
+            )
+            good, bad = np.flatnonzero(rim), np.flatnonzero(~known)
+            gx, gy, bx, by = xs.flat[good], ys.flat[good], xs.flat[bad], ys.flat[bad]
+            gap = np.hypot(bx[:, None] - gx[None, :], by[:, None] - gy[None, :])
+            nearest = np.argmin(gap, axis=1)
+            values.flat[bad] = values.flat[good[nearest]] + gap[np.arange(len(bad)), nearest]
+        return cls(values, float(centres[0]), res_m)
+
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        """The field at the points `xy` `(m, 2)` (m), `(m,)`; see `interpolate`."""
+        return interpolate(self.values[None], self.origin_m, self.res_m, xy[:, None, :])[:, 0]
+
+
+def interpolate(values: np.ndarray, origin_m: float, res_m: float, xy: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of fields `values` `(K, n, n)` at points `xy` `(K, m, 2)`: `(K, m)`
+    (field k at the points of row k; clamped to the outer cell centres). Elementwise NumPy only, so
+    one point gives the same bits alone as in a batch (the single env and the vector env agree)."""
+    n = values.shape[1]
+    u = (xy[..., 0] - origin_m) / res_m
+    v = (xy[..., 1] - origin_m) / res_m
+    i = np.clip(np.floor(u), 0, n - 2).astype(np.int64)
+    j = np.clip(np.floor(v), 0, n - 2).astype(np.int64)
+    s = np.clip(u - i, 0.0, 1.0)
+    t = np.clip(v - j, 0.0, 1.0)
+    k = np.arange(values.shape[0])[:, None]
+    v00, v10, v01, v11 = values[k, i, j], values[k, i + 1, j], values[k, i, j + 1], values[k, i + 1, j + 1]
+    return (1 - s) * (1 - t) * v00 + s * (1 - t) * v10 + (1 - s) * t * v01 + s * t * v11
+
+
 def has_free_path(
     layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M, res_m: float = GRID_RESOLUTION_M
 ) -> bool:

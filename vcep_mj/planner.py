@@ -95,7 +95,7 @@ def plan(
     def restore(state: np.ndarray, prev_distance: float) -> None:
         mujoco.mj_setState(model, data, state, spec)
         mujoco.mj_forward(model, data)
-        env._prev_distance = prev_distance
+        env._prev_potential = prev_distance
 
     # The heuristic: path length to the goal around the boxes, grown by half the usual clearance
     # (the robot may pass closer than the grid allows); cells inside them cost their straight distance
@@ -108,12 +108,12 @@ def plan(
         p = env.data.xpos[env.scene.robot_body]  # type: ignore[union-attr]
         i, j = (min(n - 1, max(0, int((v + env.arena_half_m) // GRID_RESOLUTION_M))) for v in p[:2])
         value = field[i, j]
-        return float(value) if math.isfinite(value) else far + env._prev_distance
+        return float(value) if math.isfinite(value) else far + env._prev_potential
 
     cell_yaw = math.radians(cell_yaw_deg)
     seen = {_cell(env, cell_m, cell_yaw)}
     # (path length to go, tie-break, state, prev distance, actions so far)
-    frontier: list[tuple[float, int, np.ndarray, float, list[float]]] = [(to_go(), 0, save(), env._prev_distance, [])]
+    frontier: list[tuple[float, int, np.ndarray, float, list[float]]] = [(to_go(), 0, save(), env._prev_potential, [])]
     counter = expansions = 0
     while frontier and expansions < max_expansions:
         _, _, state, prev_distance, actions = heapq.heappop(frontier)
@@ -141,7 +141,7 @@ def plan(
             seen.add(key)
             counter += 1
             travelled = len(taken) * env.forward_speed * env.control_dt
-            heapq.heappush(frontier, (to_go() + PATH_WEIGHT * travelled, counter, save(), env._prev_distance, taken))
+            heapq.heappush(frontier, (to_go() + PATH_WEIGHT * travelled, counter, save(), env._prev_potential, taken))
     return PlanResult(False, [], expansions, exhausted=not frontier)
 
 

@@ -45,6 +45,7 @@ from gymnasium.vector.utils import batch_space
 from vcep_mj import MAX_EPISODE_STEPS
 from vcep_mj._mj import mujoco
 from vcep_mj.env import PathPlanningEnv
+from vcep_mj.layouts import interpolate
 from vcep_mj.scene import Scene
 
 __all__ = ["PathPlanningVectorEnv"]
@@ -100,7 +101,9 @@ class PathPlanningVectorEnv(VectorEnv):
         # Constants of the batch (the same for every env: one robot model, one set of arguments).
         self._n_rays = first.n_rays
         self._elapsed = np.zeros(k, dtype=np.int64)
-        self._prev_distance = np.zeros(k)
+        self._prev_potential = np.zeros(k)
+        self._geodesic = first.progress_metric == "geodesic"
+        self._fields = np.zeros((k, 0, 0))  # each env's GeodesicField values, with geodesic progress
         self._collisions = np.zeros(k, dtype=np.int64)
         self._goal = np.zeros((k, 2))
         self._autoreset = np.zeros(k, dtype=bool)
@@ -232,7 +235,12 @@ class PathPlanningVectorEnv(VectorEnv):
         self._views[i] = _Views.of(env.scene)  # a reset may have built a new model (another layout)
         info["position"] = np.array(info["position"])  # batched as (K, 2), as step does
         self._elapsed[i] = 0
-        self._prev_distance[i] = env._prev_distance
+        self._prev_potential[i] = env._prev_potential
+        if self._geodesic:
+            assert env._field is not None
+            if self._fields.shape[1:] != env._field.values.shape:
+                self._fields = np.zeros((self.num_envs, *env._field.values.shape))
+            self._fields[i] = env._field.values
         self._collisions[i] = 0
         self._goal[i] = env.layout.goal
         return obs, info
@@ -303,14 +311,20 @@ class PathPlanningVectorEnv(VectorEnv):
                 pos[j] = d.xpos[body, :2]
                 axes[j] = d.xmat[body, (0, 3, 1, 4)]
                 distance[j] = _distance(goal[j : j + 1], pos[j : j + 1])[0]
+        if self._geodesic:
+            assert first._field is not None
+            field = first._field
+            potential = interpolate(self._fields[idx], field.origin_m, field.res_m, pos[:, None, :])[:, 0]
+        else:
+            potential = distance
         w = first.weights
-        progress = w.progress * (self._prev_distance[idx] - distance)
+        progress = w.progress * (self._prev_potential[idx] - potential)
         goal_term = np.where(reached, w.goal_bonus, 0.0)
         collision_term = np.where(collided, -w.collision_penalty, 0.0)
         step_term = np.full(n, -w.step_cost)
         # The single env sums its terms as Python floats left to right, starting from 0.
         reward[idx] = progress + goal_term + collision_term + step_term
-        self._prev_distance[idx] = distance
+        self._prev_potential[idx] = potential
         self._elapsed[idx] += 1
         terminated[idx] = term
         truncated[idx] = self._elapsed[idx] >= self._limit[idx]
