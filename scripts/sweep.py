@@ -5,6 +5,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
     python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
     python scripts/sweep.py --sweep averaging --seeds 5   # a Polyak-averaged policy, into studies/sweep_averaging
+    python scripts/sweep.py --sweep shaping --seeds 5     # the progress reward on `random`, into studies/sweep_shaping
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -195,6 +196,8 @@ def main() -> int:
         "success (fresh `random` layouts, mean of the evaluations at 1500, 1750 and 2000 episodes) beats `tuned`'s "
         "by at least 0.05 without a lower AUC; of several, the highest final. For `averaging` (written before it "
         "ran): the averaged policy joins the preset if it holds more seeds than `tuned` without a lower AUC. "
+        "For `shaping` (written before it ran): the geodesic progress reward joins the preset by `generalise`'s "
+        "rule (final validation success at least 0.05 above `tuned`'s without a lower AUC), here over 5 seeds. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
