@@ -207,20 +207,6 @@ class StackedMLP:
         """self <- tau * online + (1 - tau) * self."""
         self.flat.lerp_(online.flat, tau)
 
-    def load_flat(self, flat: torch.Tensor) -> None:
-        """Copy parameters in: `(K, n_params)` (without the padding) or `(K, P)` like `flat`, or for
-        one agent also its row of either length."""
-        if not isinstance(flat, torch.Tensor) or flat.dim() not in (1, 2):
-            shape = tuple(flat.shape) if isinstance(flat, torch.Tensor) else type(flat).__name__
-            raise ValueError(f"parameters of shape {shape} do not fit layer sizes {self.sizes} for {self.k} agent(s)")
-        rows = flat.reshape(self.k, -1) if flat.numel() in (self.k * self.n_params, self.flat.numel()) else None
-        if rows is None or (flat.dim() == 2 and len(flat) != self.k):
-            raise ValueError(
-                f"parameters of shape {tuple(flat.shape)} do not fit layer sizes {self.sizes} for {self.k} agent(s) "
-                f"({self.n_params} parameters each)"
-            )
-        self.flat[:, : rows.shape[1]].copy_(rows)
-
 
 class Adam:
     """Adam (Kingma and Ba 2015) for the `(K, P)` parameters of K agents, each row with its own step
