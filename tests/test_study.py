@@ -368,3 +368,21 @@ def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
         assert "## Reference learners" in report  # SB3 rows, or the note that it is not installed
     if study == "generalise":
         assert "## Training layout" not in report and "heldout_cluttered" in report
+
+
+def test_every_committed_sweep_job_matches_its_sweeps_definition():
+    """docs/TUNING.md is rebuilt from the stored jobs of every sweep: each must still be found under
+    its sweep's own definition (seeds, episodes, base), whichever sweep the script runs."""
+    import importlib.util
+
+    from vcep_mj.study.sweep import finished_jobs
+
+    spec = importlib.util.spec_from_file_location("sweep_script", ROOT / "scripts" / "sweep.py")
+    script = importlib.util.module_from_spec(spec)
+    sys.modules["sweep_script"] = script  # dataclasses look their module up there
+    spec.loader.exec_module(script)
+    for name, sweep in script.SWEEPS.items():
+        stored = {p.stem for p in (ROOT / sweep.out / "jobs").glob("*.json")} & set(sweep.rows)
+        found = finished_jobs(script.sweep_jobs(name), ROOT / sweep.out)
+        assert set(found) == stored, name
+        assert all(len(r["job"]["seeds"]) == sweep.seeds for r in found.values()), name
