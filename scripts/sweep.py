@@ -85,6 +85,10 @@ AVERAGING_BASE = {**GENERALISE_BASE, "buffer_c0": 100_000, "random_turn_room": T
 AVERAGING = {
     "tuned": {},
     "average0.001": {"policy_average_tau": 0.001},  # ~1000 updates, 5 to 10 episodes
+    # Slower averages (session 6; rule written before they ran: the one that holds the most seeds
+    # without a lower AUC than average0.001 replaces it, a tie keeps 0.001).
+    "average3e-4": {"policy_average_tau": 3e-4},  # ~3300 updates, 15 to 30 episodes
+    "average1e-4": {"policy_average_tau": 1e-4},  # ~10000 updates, 50 to 100 episodes
 }
 
 # shaping: the `tuned` preset as it is now (written out), on `random` with the generalisation goal's
@@ -203,7 +207,9 @@ def main() -> int:
         "For `generalise` (written before its last rows finished): a row joins the preset if its final validation "
         "success (fresh `random` layouts, mean of the evaluations at 1500, 1750 and 2000 episodes) beats `tuned`'s "
         "by at least 0.05 without a lower AUC; of several, the highest final. For `averaging` (written before it "
-        "ran): the averaged policy joins the preset if it holds more seeds than `tuned` without a lower AUC. "
+        "ran): the averaged policy joins the preset if it holds more seeds than `tuned` without a lower AUC; "
+        "of the slower averages (written before they ran), the one that holds the most seeds without a lower AUC "
+        "than `average0.001` replaces it, a tie keeps 0.001. "
         "For `shaping` (written before it ran): the geodesic progress reward joins the preset by `generalise`'s "
         "rule (final validation success at least 0.05 above `tuned`'s without a lower AUC), here over 5 seeds. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
