@@ -5,7 +5,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
     python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
     python scripts/sweep.py --sweep averaging      # a Polyak-averaged policy (5 seeds), into studies/sweep_averaging
-    python scripts/sweep.py --sweep shaping        # the progress reward on `random` (5 seeds), studies/sweep_shaping
+    python scripts/sweep.py --sweep generalise5    # reward and memory on `random` (5 seeds), studies/sweep_generalise5
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -91,14 +91,18 @@ AVERAGING = {
     "average1e-4": {"policy_average_tau": 1e-4},  # ~10000 updates, 50 to 100 episodes
 }
 
-# shaping: the `tuned` preset as it is now (written out), on `random` with the generalisation goal's
-# 2000 episodes and 5 seeds, validated on fresh `random` layouts: what the progress reward measures.
-SHAPING_BASE = {**AVERAGING_BASE, "policy_average_tau": 0.001}
-SHAPING = {
+# generalise5: the `tuned` preset as it is now (written out), on `random` with the generalisation
+# goal's 2000 episodes and 5 seeds, validated on fresh `random` layouts: what the progress reward
+# measures, and a short memory of what the policy saw.
+GENERALISE5_BASE = {**AVERAGING_BASE, "policy_average_tau": 0.001}
+GENERALISE5 = {
     "tuned": {},
     # The progress reward as path length around the boxes: a detour toward a wall's gap pays
     # instead of costing (the held-out long wall and pocket need one; docs/LEARNING.md).
     "geodesic": {"progress_metric": "geodesic"},
+    # The last 2 or 4 observations (0.2 s, 0.4 s): a wall just passed is still in view.
+    "history2": {"history": 2},
+    "history4": {"history": 4},
 }
 
 
@@ -124,7 +128,9 @@ SWEEPS = {
         GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
     ),
     "averaging": Sweep(AVERAGING_BASE, AVERAGING, 1000, 20, Path("studies/sweep_averaging"), seeds=5),
-    "shaping": Sweep(SHAPING_BASE, SHAPING, 2000, 20, Path("studies/sweep_shaping"), "random", "random", 250, 5),
+    "generalise5": Sweep(
+        GENERALISE5_BASE, GENERALISE5, 2000, 20, Path("studies/sweep_generalise5"), "random", "random", 250, 5
+    ),
 }
 
 
@@ -210,8 +216,9 @@ def main() -> int:
         "ran): the averaged policy joins the preset if it holds more seeds than `tuned` without a lower AUC; "
         "of the slower averages (written before they ran), the one that holds the most seeds without a lower AUC "
         "than `average0.001` replaces it, a tie keeps 0.001. "
-        "For `shaping` (written before it ran): the geodesic progress reward joins the preset by `generalise`'s "
-        "rule (final validation success at least 0.05 above `tuned`'s without a lower AUC), here over 5 seeds. "
+        "For `generalise5` (written before each row ran): a row joins the preset by `generalise`'s rule (final "
+        "validation success at least 0.05 above `tuned`'s without a lower AUC), here over 5 seeds; of several, the "
+        "highest final. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "

@@ -117,6 +117,24 @@ def test_previous_action_is_the_last_command_clipped():
     assert obs[6] == 0.0
 
 
+def test_history_stacks_the_last_observations_newest_first():
+    one = PathPlanningEnv(n_rays=9, ray_angle_deg=90.0, previous_action=True)
+    three = PathPlanningEnv(n_rays=9, ray_angle_deg=90.0, previous_action=True, history=3)
+    d = one.frame_size
+    assert three.observation_space.shape == (3 * d,) and three.frame_size == d == 13
+    frames = [one.reset(seed=5)[0]]
+    stacked, _ = three.reset(seed=5)
+    np.testing.assert_array_equal(stacked, np.tile(frames[0], 3))  # a reset fills every slot
+    for t in range(12):
+        action = np.array([0.8 if t % 4 < 2 else -0.8])
+        frames.append(one.step(action)[0])
+        stacked = three.step(action)[0]
+        want = [frames[max(len(frames) - 1 - i, 0)] for i in range(3)]
+        np.testing.assert_array_equal(stacked, np.concatenate(want))
+        assert three.observation_space.contains(stacked)
+    check_env(PathPlanningEnv(history=2), skip_render_check=True)
+
+
 def test_v1_is_registered_with_more_rays_and_the_previous_action():
     env = gym.make(vcep_mj.ENV_V1_ID)
     assert env.observation_space.shape == (13,)
@@ -390,6 +408,8 @@ def test_out_of_range_action_is_clipped():
         ({"n_rays": 0}, r"n_rays must be an integer in \[1, 64\], got 0"),
         ({"n_rays": 2.5}, "n_rays"),
         ({"previous_action": "yes"}, "previous_action must be True or False"),
+        ({"history": 0}, r"history must be an integer in \[1, 16\], got 0"),
+        ({"history": 2.0}, "history must be an integer"),
         ({"progress_metric": "manhattan"}, r"progress_metric must be one of \['euclidean', 'geodesic'\]"),
     ],
 )

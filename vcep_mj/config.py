@@ -28,7 +28,7 @@ from vcep_mj.buffer import (
     check_variant,
     make_schedule,
 )
-from vcep_mj.env import PROGRESS_METRICS, check_collision_mode
+from vcep_mj.env import MAX_HISTORY, PROGRESS_METRICS, check_collision_mode
 from vcep_mj.errors import ConfigError
 from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
 from vcep_mj.scene import MAX_RAY_ANGLE_DEG, MAX_RAYS
@@ -89,6 +89,9 @@ class Config:
     """Angle of the outermost rays from the heading, degrees in (0, 90] (the paper: 45)."""
     previous_action: bool = False
     """Append the previous action to the observation (the paper: no)."""
+    history: int = 1
+    """Observations the policy sees at once: the last N env observations, newest first (1: the last only,
+    as in the paper; a short memory for walls that are out of sight once passed)."""
     progress_metric: str = "euclidean"
     """What the progress reward measures: euclidean (the straight goal distance, the paper) or geodesic
     (the path length around the boxes, `layouts.GeodesicField`: a detour toward a gap pays)."""
@@ -228,6 +231,7 @@ class Config:
         _integer(self, "policy_delay", 1, 1000)
         _integer(self, "n_rays", 1, MAX_RAYS)
         _real(self, "ray_angle_deg", 0.0, MAX_RAY_ANGLE_DEG)
+        _integer(self, "history", 1, MAX_HISTORY)
         if self.progress_metric not in PROGRESS_METRICS:
             raise ValueError(f"progress_metric must be one of {list(PROGRESS_METRICS)}, got {self.progress_metric!r}")
         if not isinstance(self.previous_action, bool):

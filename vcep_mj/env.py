@@ -49,6 +49,8 @@ TRACKED_SHARE = 0.9
 the tests measure forward speed within 5% and turn rate within 10% of the commands."""
 
 
+MAX_HISTORY = 16
+"""Most observations `history` stacks."""
 PROGRESS_METRICS = ("euclidean", "geodesic")
 """What the progress reward measures: the straight goal distance (the paper's), or the path length
 around the boxes (`layouts.GeodesicField`), which pays a detour that the straight distance charges."""
@@ -119,7 +121,9 @@ class PathPlanningEnv(gym.Env):
     With `n_rays` = n other than 3, indices 0 .. n-1 are the n ranges from left to right, evenly
     spread from `+ray_angle_deg` to `-ray_angle_deg` (one ray: straight ahead), and the goal
     distance, sin and cos follow at n, n+1, n+2 (the previous action at n+3). Ranges are measured
-    from the sensor mast at the front of the chassis, at 0.1 m height.
+    from the sensor mast at the front of the chassis, at 0.1 m height. With `history` = H > 1 the
+    observation is the last H such frames (`frame_size` values each), newest first: `(H *
+    frame_size,)`; after a reset every slot holds the first frame.
 
     ## Rewards
     `r = progress * (d_prev - d) + goal_bonus * reached - collision_penalty * collided - step_cost`
@@ -167,6 +171,7 @@ class PathPlanningEnv(gym.Env):
     | `ray_angle_deg` | 45          | angle of the outermost rays from the heading, in (0, 90]       |
     | `n_rays`        | 3           | rangefinder rays, 1 to 64 (3: the paper's left, front, right)  |
     | `previous_action` | False     | append the previous action to the observation                  |
+    | `history`       | 1           | observations stacked, newest first, 1 to 16 (1: the last only)  |
     | `goal_radius`   | the scene's | success radius (m), > 0; default: the `goal` site's radius (0.25) |
     | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
     | `start_noise_m` | 0           | uniform start-position jitter (m) per axis at reset, >= 0      |
@@ -204,6 +209,7 @@ class PathPlanningEnv(gym.Env):
         ray_angle_deg: float = 45.0,
         n_rays: int = 3,
         previous_action: bool = False,
+        history: int = 1,
         goal_radius: float | None = None,
         frame_skip: int = 10,
         start_noise_m: float = 0.0,
@@ -267,6 +273,9 @@ class PathPlanningEnv(gym.Env):
         if not isinstance(previous_action, (bool, np.bool_)):
             raise ValueError(f"previous_action must be True or False, got {previous_action!r}")
         self.previous_action = bool(previous_action)
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or not 1 <= history <= MAX_HISTORY:
+            raise ValueError(f"history must be an integer in [1, {MAX_HISTORY}], got {history!r}")
+        self.history = int(history)
         self.builder = SceneBuilder(model_path, self.ray_angle_deg, n_rays)
         self.n_rays = len(self.builder.ray_angles_deg)
         self.model_path = self.builder.model_path
@@ -300,7 +309,10 @@ class PathPlanningEnv(gym.Env):
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         low = np.array([0.0] * self.n_rays + [0, -1, -1] + [-1] * self.previous_action, dtype=np.float32)
+        self.frame_size = len(low)  # one observation; `history` of them are stacked
+        low = np.tile(low, self.history)
         self.observation_space = spaces.Box(low, np.ones(low.shape, dtype=np.float32), dtype=np.float32)
+        self._frames = np.zeros(low.shape, dtype=np.float32)
         self._prev_potential = 0.0
         self._prev_action = 0.0
         self._collisions = 0
@@ -380,7 +392,8 @@ class PathPlanningEnv(gym.Env):
         self._prev_action = 0.0
         self._prev_potential = self._potential(self._goal_distance())
         obs, ranges, distance = self._observe()
-        return obs, self._info(ranges, distance, collided=False)
+        self._frames = np.tile(obs, self.history)
+        return self._frames.copy(), self._info(ranges, distance, collided=False)
 
     def _jitter_start(self, layout: Layout) -> Layout:
         """The start pose moved uniformly by up to start_noise_m in x and y and start_noise_yaw in
@@ -425,10 +438,13 @@ class PathPlanningEnv(gym.Env):
         terms = reward_terms(self.weights, self._prev_potential - potential, reached, collided)
         self._prev_potential = potential
         obs, ranges, distance = self._observe(ranges)
+        if self.history > 1:  # newest first; the oldest drops out
+            obs = np.concatenate([obs, self._frames[: -self.frame_size]])
+        self._frames = obs
         info = self._info(ranges, distance, collided)
         info["reward_terms"] = terms
         info["is_success"] = reached
-        return obs, float(sum(terms.values())), terminated, False, info
+        return obs.copy(), float(sum(terms.values())), terminated, False, info
 
     def render(self):
         if self.render_mode is None:
@@ -531,7 +547,7 @@ class PathPlanningEnv(gym.Env):
         sin_b, cos_b = (fy / norm, fx / norm) if norm > 0 else (0.0, 1.0)
         distance = math.sqrt(dx * dx + dy * dy)
         n = self.n_rays
-        obs = np.empty(self.observation_space.shape, dtype=np.float32)  # fresh: never a view of sensordata
+        obs = np.empty(self.frame_size, dtype=np.float32)  # fresh: never a view of sensordata
         obs[:n] = ranges / self.d_max
         obs[n] = min(distance / self.arena_diagonal_m, 1.0)
         obs[n + 1] = sin_b

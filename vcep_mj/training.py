@@ -42,6 +42,7 @@ def env_args(cfg: Config) -> dict[str, Any]:
         "n_rays": cfg.n_rays,
         "ray_angle_deg": cfg.ray_angle_deg,
         "previous_action": cfg.previous_action,
+        "history": cfg.history,
         "progress_metric": cfg.progress_metric,
     }
 

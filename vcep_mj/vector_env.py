@@ -100,6 +100,7 @@ class PathPlanningVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, k)
         # Constants of the batch (the same for every env: one robot model, one set of arguments).
         self._n_rays = first.n_rays
+        self._frame = first.frame_size  # one frame of a `history` stack
         self._elapsed = np.zeros(k, dtype=np.int64)
         self._prev_potential = np.zeros(k)
         self._geodesic = first.progress_metric == "geodesic"
@@ -335,13 +336,15 @@ class PathPlanningVectorEnv(VectorEnv):
         norm = np.sqrt(fx * fx + fy * fy)
         safe = np.where(norm > 0, norm, 1.0)
         k_rays = self._n_rays
-        o = np.empty((n, obs.shape[1]), dtype=np.float32)
+        o = np.empty((n, self._frame), dtype=np.float32)
         o[:, :k_rays] = ranges / d_max
         o[:, k_rays] = np.minimum(distance / first.arena_diagonal_m, 1.0)
         o[:, k_rays + 1] = np.where(norm > 0, fy / safe, 0.0)
         o[:, k_rays + 2] = np.where(norm > 0, fx / safe, 1.0)
         if first.previous_action:
             o[:, k_rays + 3] = command
+        if first.history > 1:  # newest first, as the single env stacks them
+            o = np.concatenate([o, self._obs[idx, : -self._frame]], axis=1)
         obs[idx] = o
         infos.update(
             self._batched(
