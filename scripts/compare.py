@@ -38,6 +38,7 @@ from vcep_mj.study import (
     plan,
     record_invocation,
     run_study,
+    write_index,
     write_report,
 )
 from vcep_mj.study.definition import is_variant, load_study, study_names, with_changes
@@ -69,7 +70,13 @@ def main() -> int:
     p.add_argument("--budgets", type=int, nargs="+", default=None, help="(default: the study's)")
     p.add_argument("--variants", nargs="+", default=None, help="nature, other, vcep, fixed<N> (default: the study's)")
     p.add_argument("--out", type=Path, default=None, help="study folder (default: studies/<study> or studies/quick)")
-    p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/RESULTS.md)")
+    p.add_argument("--report", type=Path, default=None, help="also write the report here (e.g. docs/results/paper.md)")
+    p.add_argument(
+        "--index",
+        type=Path,
+        default=None,
+        help="with --report: rewrite this index of every report in its folder (e.g. docs/RESULTS.md)",
+    )
     p.add_argument(
         "--quick",
         action="store_true",
@@ -161,6 +168,9 @@ def main() -> int:
     print(report)
     if args.report:
         print(f"wrote {args.report} and its figures")
+        if args.index:
+            write_index(args.report.parent, args.index)
+            print(f"wrote {args.index}")
     return 1 if errors else 0
 
 

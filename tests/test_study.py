@@ -94,6 +94,8 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
         str(out),
         "--report",
         str(tmp_path / "R.md"),
+        "--index",
+        str(tmp_path / "INDEX.md"),
     ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -106,6 +108,11 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     report = (tmp_path / "R.md").read_text()
     assert "Verdict" in report and "(r_figures/reward_6.png)" in report and "cores" in report
     assert (tmp_path / "r_figures" / "capacity.png").stat().st_size > 0
+    # The index links the report and carries its verdicts, word for word.
+    index = (tmp_path / "INDEX.md").read_text()
+    assert "## [R](R.md): Replay capacity" in index and index.count("## [") == 1
+    verdicts = [line for line in report.splitlines() if line.startswith("- 12 episodes: vcep")]
+    assert verdicts and all(line in index for line in verdicts)
     # Started again, the study does no work twice.
     assert "Reward during training (the paper's measure)" in report and "Computed by:" in report
     assert {"train_reward", "p_vcep_better_train"} <= set(rows[0])

@@ -25,7 +25,7 @@ from vcep_mj.study.plan import (
     job_config,
     plan,
 )
-from vcep_mj.study.report import record_invocation, write_report
+from vcep_mj.study.report import record_invocation, write_index, write_report
 from vcep_mj.study.results import assemble
 from vcep_mj.study.worker import run_group, run_job
 
@@ -47,5 +47,6 @@ __all__ = [
     "run_group",
     "run_job",
     "run_study",
+    "write_index",
     "write_report",
 ]
