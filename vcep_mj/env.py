@@ -132,11 +132,11 @@ class PathPlanningEnv(gym.Env):
     grid path, 0.1 m cells, boxes grown by 0.1 m), so that driving along a wall towards its gap earns
     what the straight distance would charge (the distance reward of PointNav in Habitat, Savva et al.
     2019). The observation keeps the straight distance. On a respawn, `d` is the distance after the
-    jump back to the start, so the progress term charges the progress lost: over an episode the progress terms sum to
-    `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999), and driving toward the
-    goal, crashing and driving again cannot earn more than reaching it. (An earlier draft that
-    zeroed this term on a respawn was exploited exactly that way.) Each term is in
-    `info["reward_terms"]`.
+    jump back to the start, so the progress term charges the progress lost: over an episode the
+    progress terms sum to `progress * (d_start - d_end)` (potential-based shaping, Ng et al. 1999),
+    and driving toward the goal, crashing and driving again cannot earn more than reaching it. (An
+    earlier draft that zeroed this term on a respawn was exploited exactly that way.) Each term is
+    in `info["reward_terms"]`.
 
     ## Starting State
     The robot stands at the layout's start pose (x, y, yaw), already rolling at `forward_speed`.
