@@ -572,6 +572,8 @@ def write_index(reports_dir: Path, index_path: Path) -> str:
                 continue
             if inside:
                 verdicts.append(line)
+        while verdicts and not verdicts[0].strip():
+            verdicts.pop(0)
         lines += ["", *verdicts, ""] if verdicts else [""]
     index = "\n".join(lines).rstrip() + "\n"
     atomic_write_text(index_path, index)
