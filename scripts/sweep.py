@@ -1,7 +1,7 @@
 """The hyperparameter sweeps behind the `tuned` preset: one factor at a time around a base, seeds in
 lockstep, on the training layout only (held-out layouts are never used to choose).
 
-    python scripts/sweep.py                        # the tuning sweep, into studies/sweep
+    python scripts/sweep.py                        # the tuning sweep, into studies/sweep_tuning
     python scripts/sweep.py --sweep stability      # stabilisers around `tuned` (3 rays), into studies/sweep_stability
     python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
     python scripts/sweep.py --sweep averaging      # a Polyak-averaged policy (5 seeds), into studies/sweep_averaging
@@ -122,7 +122,7 @@ class Sweep:
 
 
 SWEEPS = {
-    "tuning": Sweep(TUNING_BASE, TUNING, 400, 10, Path("studies/sweep")),
+    "tuning": Sweep(TUNING_BASE, TUNING, 400, 10, Path("studies/sweep_tuning")),
     "stability": Sweep(STABILITY_BASE, STABILITY, 1000, 20, Path("studies/sweep_stability")),
     "generalise": Sweep(
         GENERALISE_BASE, GENERALISE, 2000, 20, Path("studies/sweep_generalise_tuning"), "random", "random", 250
