@@ -329,7 +329,12 @@ class GeodesicField:
     `GEODESIC_CLEARANCE_M`. A blocked cell (or one cut off from the goal) holds the value of the
     nearest reachable cell centre plus the straight distance to it, so the field is finite and
     continuous where the robot can be, and a wall's two sides never mix. `at` interpolates
-    bilinearly between cell centres.
+    bilinearly between cell centres. Building one takes ~7 ms (this project's machine).
+
+    `of` raises `ValueError` if the goal's own cell is blocked, which no layout that passes
+    `check_layout` can make: its goal is at least `ROBOT_CLEARANCE_M` (0.15 m) from every box and
+    arena wall on one axis, its cell centre at most half a cell (0.05 m) from it on each axis, and
+    the boxes are grown by only 0.1 m here.
     """
 
     values: np.ndarray
