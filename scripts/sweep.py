@@ -226,9 +226,9 @@ def main() -> int:
         "",
     ]
     for name, sweep in SWEEPS.items():
-        sweep_out = out if name == args.sweep else sweep.out
-        # The other sweeps' sections show their own runs (their own seeds and episodes).
+        # The other sweeps' sections show their own runs (their own folder, seeds and episodes).
         ran = name == args.sweep
+        sweep_out = out if ran else sweep.out
         jobs = sweep_jobs(name, args.seeds if ran else None, args.episodes if ran else None)
         results = finished_jobs(jobs, sweep_out)
         if results:

@@ -92,10 +92,10 @@ def plan(
         mujoco.mj_getState(model, data, state, spec)
         return state
 
-    def restore(state: np.ndarray, prev_distance: float) -> None:
+    def restore(state: np.ndarray, prev_potential: float) -> None:
         mujoco.mj_setState(model, data, state, spec)
         mujoco.mj_forward(model, data)
-        env._prev_potential = prev_distance
+        env._prev_potential = prev_potential
 
     # The heuristic: path length to the goal around the boxes, grown by half the usual clearance
     # (the robot may pass closer than the grid allows); cells inside them cost their straight distance
@@ -112,14 +112,14 @@ def plan(
 
     cell_yaw = math.radians(cell_yaw_deg)
     seen = {_cell(env, cell_m, cell_yaw)}
-    # (path length to go, tie-break, state, prev distance, actions so far)
+    # (path length to go, tie-break, state, the env's progress potential, actions so far)
     frontier: list[tuple[float, int, np.ndarray, float, list[float]]] = [(to_go(), 0, save(), env._prev_potential, [])]
     counter = expansions = 0
     while frontier and expansions < max_expansions:
-        _, _, state, prev_distance, actions = heapq.heappop(frontier)
+        _, _, state, prev_potential, actions = heapq.heappop(frontier)
         expansions += 1
         for command in STEERING:
-            restore(state, prev_distance)
+            restore(state, prev_potential)
             taken = list(actions)
             ended = reached = False
             for _ in range(hold):
