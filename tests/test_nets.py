@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
-from vcep_mj.nets import FAST_PATH_AVAILABLE, ROW_ALIGN, Adam, StackedMLP, padded_width
+from vcep_mj.nets import (
+    FAST_PATH_AVAILABLE,
+    ROW_ALIGN,
+    Adam,
+    StackedMLP,
+    _flushing_denormals,
+    denormals_flushed,
+    padded_width,
+)
 
 
 def _autograd_grads(net: StackedMLP, x: torch.Tensor, grad_out: torch.Tensor):
@@ -110,3 +119,42 @@ def test_numpy_forward_matches_torch_forward():
         torch.testing.assert_close(torch.from_numpy(out), net(x), rtol=1e-5, atol=1e-6)
         net.flat.add_(0.1)  # the NumPy views follow in-place changes of the parameters
         torch.testing.assert_close(torch.from_numpy(net.forward_numpy(x.numpy().copy())), net(x), rtol=1e-5, atol=1e-6)
+
+
+def test_updates_flush_subnormals_and_restore_the_thread_state():
+    """Adam's moments that decay below 1.2e-38 become zero inside an update (x86 arithmetic on
+    subnormals is many times slower), and the caller's floats are left as they were."""
+    tiny = torch.finfo(torch.float32).tiny
+    sub = torch.tensor([tiny / 8])
+    assert (sub * 1.0).item() > 0  # subnormals survive outside
+    with denormals_flushed():
+        if not _flushing_denormals():
+            pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal returned False)")
+        assert (sub * 1.0).item() == 0.0
+        with denormals_flushed():  # nested: the outer block stays flushed
+            pass
+        assert _flushing_denormals()
+    assert not _flushing_denormals()
+    assert (sub * 1.0).item() > 0
+
+    from vcep_mj.config import Config
+    from vcep_mj.ddpg import DDPG
+
+    agent = DDPG(3, 1, Config(batch_size=4, learning_starts=0))
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        agent.store(
+            0,
+            rng.random(3, dtype=np.float32),
+            np.array([0.1], np.float32),
+            0.5,
+            rng.random(3, dtype=np.float32),
+            i == 5,
+        )
+    m = agent.nets.critic_opt.m
+    padding = slice(agent.nets.critic.n_params, None)
+    assert m[0, padding].numel() > 0  # the row padding: its gradient is always zero
+    m.fill_(tiny / 8)  # as the moments of weights whose gradients stayed zero become
+    assert agent.learn([0]) == [0]
+    assert bool((m[0, padding] == 0).all()), "0.9 x a subnormal moment is flushed to zero"
+    assert not _flushing_denormals()

@@ -70,3 +70,16 @@ def test_path_distance_field_measures_paths_around_boxes():
     assert at(-1.5, 0.0) > 3.5
     assert at(-1.5, 0.0) == pytest.approx(shortest_path_length(layout, 2.5), rel=1e-9)
     assert n == 100
+
+
+def test_shortest_path_length_in_an_open_arena_is_the_8_connected_grid_metric():
+    """Start and goal 2 m apart in x and 1 m in y on the 0.05 m grid: 20 diagonal cells and 20
+    straight ones, (20 sqrt 2 + 20) x 0.05 m, from every start of the episode stream (the goal's
+    field is reused), and a write to a returned field changes no later answer."""
+    for x in (-1.525, -1.475):  # neighbouring cells: a reused field must still see the start move
+        layout = Layout((), (x, -0.475, 0.0), (x + 2.0, 0.525), "open")
+        assert shortest_path_length(layout, 2.5) == pytest.approx((20 * math.sqrt(2) + 20) * 0.05, rel=1e-12)
+        path_distance_field(layout, 2.5)[:] = 0.0  # the caller's copy
+        assert shortest_path_length(layout, 2.5) > 2.0
+    moved = Layout((), (-1.525 + 0.3, -0.475, 0.0), (0.475, 0.525), "open")  # same goal, start 6 cells on
+    assert shortest_path_length(moved, 2.5) == pytest.approx((20 * math.sqrt(2) + 14) * 0.05, rel=1e-12)

@@ -241,6 +241,8 @@ def test_the_code_fingerprint_ignores_docstrings_and_comments_not_code_or_versio
     edit(ddpg, '"""DDPG (Lillicrap et al. 2016)', '"""DDPG -- a reworded module docstring (Lillicrap et al. 2016)')
     edit(ddpg, "def clip_rows_(", "# a new comment\n\n\ndef clip_rows_(")
     edit(ddpg, '"""Scale each agent', '"""Reworded. Scale each agent')
+    config = package / "config.py"
+    edit(config, '"""Seed of everything', '"""Reworded. Seed of everything')  # an attribute docstring
     scene = tmp_path / "models" / "robot.xml"
     edit(scene, "<mujoco", "<!-- a new comment -->\n<mujoco")
     assert code_fingerprint(package, versions) == base  # nothing that decides a number changed

@@ -128,3 +128,35 @@ def test_a_single_agent_view_refuses_a_stack():
     with pytest.raises(ValueError, match="holds 2 agents"):
         _ = stack.buffer
     assert stack.k == 2 and stack.members[1].cfg.seed == 1
+
+
+@pytest.mark.parametrize("average", [0.0, 0.01])
+def test_policies_evaluated_together_equal_each_evaluated_alone(average):
+    """`evaluate_policies` (M policies stepped together on a vector env, in chunks) gives each
+    policy what `evaluate` gives it alone, on fixed and random layouts, with the acting net that
+    `act(explore=False)` uses (the Polyak average when it is on)."""
+    import numpy as np
+
+    import vcep_mj.training as training
+    from vcep_mj.nets import StackedMLP
+    from vcep_mj.training import evaluate, evaluate_policies
+
+    cfgs = [Config(seed=s, learning_starts=64, episodes=3, policy_average_tau=average) for s in range(3)]
+    agent, _ = _together(cfgs, 3)  # trained a little, so the policies differ and move
+    assert agent.policy_net is (agent.nets.actor_average if average else agent.nets.actor)
+    requests = [(0, "default"), (1, "heldout_mirror"), (2, "random"), (1, "default"), (0, "random")]
+    net = StackedMLP.stack([agent.policy_net.select(torch.tensor([k])) for k, _ in requests])
+    seeds = [7, 8, 9, 7, 3]
+    old = training.EVAL_BATCH_ENVS
+    training.EVAL_BATCH_ENVS = 2  # three vector envs: chunks of 2, 2 and 1
+    try:
+        together = evaluate_policies(cfgs[0], net, [layout for _, layout in requests], seeds, episodes=3)
+    finally:
+        training.EVAL_BATCH_ENVS = old
+    for (k, layout), seed, got in zip(requests, seeds, together, strict=True):
+        alone = evaluate(make_env(cfgs[0], layout=layout), agent.policy(k), 3, seed)
+        assert got == alone, (k, layout)
+    assert len({r["return"] for r in together}) > 1  # not all the same episodes
+    assert np.isfinite([r["spl"] for r in together]).all()
+    with pytest.raises(ValueError, match="one layout and seed per policy"):
+        evaluate_policies(cfgs[0], net, ["default"], [0], 1)

@@ -26,7 +26,7 @@ from vcep_mj import checkpoint
 from vcep_mj.buffer import Batch, ReplayBuffer
 from vcep_mj.config import Config
 from vcep_mj.errors import ConfigError
-from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP
+from vcep_mj.nets import FAST_PATH_AVAILABLE, Adam, StackedMLP, denormals_flushed
 
 # Kept for code that imported them from here.
 CHECKPOINT_FORMAT, CHECKPOINT_VERSION = checkpoint.FORMAT, checkpoint.VERSION
@@ -392,8 +392,7 @@ class DDPG:
                 out[j] = m.random_action()
         else:
             rows = None if len(agents) == len(self.members) else (agents[0] if len(agents) == 1 else agents)
-            averaged = not explore and members[0].cfg.policy_average_tau > 0
-            net = self.nets.actor_average if averaged else self.nets.actor
+            net = self.nets.actor if explore else self.policy_net
             policy = net.forward_numpy(obs.reshape(len(agents), 1, self.obs_dim), rows)[:, 0, :]
             if explore:
                 for j, m in enumerate(members):
@@ -401,6 +400,14 @@ class DDPG:
             else:
                 out[:] = policy
         return out[0] if single else out
+
+    @property
+    def policy_net(self) -> StackedMLP:
+        """The stack that acts deterministically (`act(explore=False)`, evaluation): the Polyak
+        average of the actor with `policy_average_tau` > 0, else the actor itself; row k is agent
+        k's policy. `policy_net.select(torch.tensor([k]))` is a snapshot of it (for
+        `vcep_mj.training.evaluate_policies`)."""
+        return self.nets.actor_average if self.members[0].cfg.policy_average_tau > 0 else self.nets.actor
 
     def policy(self, k: int = 0) -> Callable[[np.ndarray], np.ndarray]:
         """Agent k's deterministic policy, `obs (obs_dim,) -> action (action_dim,)` (for evaluation)."""
@@ -457,14 +464,17 @@ class DDPG:
             self.nets.assign_rows(index, part)
 
     def _apply_update(self, nets: Networks, batch: Batch, members: list[Member]) -> None:
+        """The update of `members` (rows of `nets`); its arithmetic runs with subnormal floats
+        flushed to zero (`vcep_mj.nets.denormals_flushed`)."""
         cfg = members[0].cfg
         n = batch.obs.shape[1]
         noise = [m.target_noise(n) for m in members]
         target_noise = None if noise[0] is None else torch.from_numpy(np.stack(noise))  # type: ignore[arg-type]
         step = ddpg_update_autograd if self.autograd else ddpg_update
-        td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm, target_noise, members[0].updates_actor)
-        if q_pi is not None and cfg.policy_average_tau > 0:
-            nets.actor_average.soft_update_from(nets.actor, cfg.policy_average_tau)
+        with denormals_flushed():
+            td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm, target_noise, members[0].updates_actor)
+            if q_pi is not None and cfg.policy_average_tau > 0:
+                nets.actor_average.soft_update_from(nets.actor, cfg.policy_average_tau)
         for i, m in enumerate(members):
             m.last_td = (td, i)
             if q_pi is not None:

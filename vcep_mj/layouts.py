@@ -10,6 +10,7 @@ circle can travel from start to goal without touching anything.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import heapq
 import json
@@ -266,14 +267,13 @@ def shortest_path_length(
 
     Dijkstra on the 8-connected inflated occupancy grid; the grid path overestimates the true
     Euclidean shortest path by at most about 8% (the 8-connected metric), which the SPL metric inherits.
+    It reads the goal's distance field (`path_distance_field`) at the start's cell; the field of the
+    last layouts' boxes and goals is kept, so evaluation episodes on one layout with different starts
+    (start noise) search the grid once (~17 ms each time otherwise).
     """
-    blocked, _ = occupancy_grid(layout, arena_half_m, clearance_m, res_m)
-    n = blocked.shape[0]
-    start = (_cell(layout.start[0], arena_half_m, res_m, n), _cell(layout.start[1], arena_half_m, res_m, n))
-    goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
-    if blocked[start] or blocked[goal]:
-        return math.inf
-    return _dijkstra(blocked, start, goal)[goal] * res_m
+    field = _goal_field(layout.boxes, layout.goal, arena_half_m, clearance_m, res_m)
+    n = field.shape[0]
+    return float(field[_cell(layout.start[0], arena_half_m, res_m, n), _cell(layout.start[1], arena_half_m, res_m, n)])
 
 
 def path_distance_field(
@@ -281,12 +281,20 @@ def path_distance_field(
 ) -> np.ndarray:
     """The collision-free path length (m) from every cell of the inflated grid to the goal (inf
     where blocked or cut off): `field[_cell(x), _cell(y)]`, the same grid as `occupancy_grid`."""
-    blocked, _ = occupancy_grid(layout, arena_half_m, clearance_m, res_m)
+    return _goal_field(layout.boxes, layout.goal, arena_half_m, clearance_m, res_m).copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _goal_field(
+    boxes: tuple[Box, ...], goal: tuple[float, float], arena_half_m: float, clearance_m: float, res_m: float
+) -> np.ndarray:
+    """`path_distance_field` of the boxes and goal, read-only (cached: callers must not write)."""
+    blocked, _ = occupancy_grid(Layout(boxes, (0.0, 0.0, 0.0), goal), arena_half_m, clearance_m, res_m)
     n = blocked.shape[0]
-    goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
-    if blocked[goal]:
-        return np.full(blocked.shape, np.inf)
-    return _dijkstra(blocked, goal) * res_m
+    target = (_cell(goal[0], arena_half_m, res_m, n), _cell(goal[1], arena_half_m, res_m, n))
+    field = np.full(blocked.shape, np.inf) if blocked[target] else _dijkstra(blocked, target) * res_m
+    field.flags.writeable = False
+    return field
 
 
 def _dijkstra(blocked: np.ndarray, source: tuple[int, int], target: tuple[int, int] | None = None) -> np.ndarray:

@@ -19,11 +19,21 @@ Adam call over the whole `(K, P)` tensor rounds each agent's numbers exactly as 
 alone does (with an odd row length the kernel's vector and scalar tails fall differently and the
 last bits differ). `scripts/bench_lockstep.py` measured the update at K = 30 falling from 0.23 to
 0.17 ms per agent-step with it (README).
+
+Denormals: an update runs with subnormal floats flushed to zero (`denormals_flushed`). Adam's
+moments of weights whose gradients stay exactly zero (a saturated tanh output, dead ReLU units)
+decay geometrically into the subnormal range (below 1.2e-38), where x86 arithmetic is many times
+slower: in the paper study's runs a third of the actor's first moments were subnormal after 100
+episodes. Flushing changes only numbers below 1.2e-38; in the runs compared, the returns and
+weights were the same bit for bit (only the moments differ). Acting and the physics run without
+it. `scripts/bench_update.py` measures the update both ways (README, Speed).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import torch
@@ -39,6 +49,27 @@ FAST_PATH_AVAILABLE = all(
 ROW_ALIGN = 64
 """Rows of the parameter tensor are padded to a multiple of this many floats (256 bytes: a whole
 number of AVX-512 vectors, and of any narrower SIMD width)."""
+
+
+def _flushing_denormals() -> bool:
+    """Whether this thread flushes subnormal floats to zero now (a subnormal times one is zero)."""
+    return bool(np.float32(1e-40) * np.float32(1.0) == 0.0)
+
+
+@contextlib.contextmanager
+def denormals_flushed() -> Iterator[None]:
+    """Run the block with subnormal floats flushed to zero (`torch.set_flush_denormal`, this thread's
+    FTZ/DAZ flags: torch, NumPy and MuJoCo alike), then restore what was set before. A no-op where
+    the CPU cannot (`set_flush_denormal` returns False)."""
+    if _flushing_denormals():
+        yield
+        return
+    changed = torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        if changed:
+            torch.set_flush_denormal(False)
 
 
 def padded_width(n_params: int) -> int:

@@ -3,7 +3,8 @@
 `train_episodes` trains the K agents of one `DDPG` (K = 1: a single run), agent k on env k (of a
 vector env, `make_vector_env`, or of a list of single envs): each env step one batched forward pass
 acts for all K and one stacked update trains all K.
-`evaluate` runs deterministic episodes of one policy.
+`evaluate` runs deterministic episodes of one policy, `evaluate_policies` of many at once (the same
+numbers, stepped together on a vector env).
 """
 
 from __future__ import annotations
@@ -12,12 +13,13 @@ import contextlib
 import math
 import time
 import warnings
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium.vector import AutoresetMode
 
 from vcep_mj import ENV_ID
@@ -25,6 +27,7 @@ from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG, Member
 from vcep_mj.errors import ConfigError, DivergedError
 from vcep_mj.layouts import shortest_path_length
+from vcep_mj.nets import StackedMLP
 from vcep_mj.vector_env import PathPlanningVectorEnv
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -366,6 +369,81 @@ def evaluate(
         hook = on_step_first if i == 0 else None
         rows.append(run_episode(env, act, episode_seed(seed, i, stream=1), hook, spl=True))
     return summarize(rows)
+
+
+EVAL_BATCH_ENVS = 64
+"""Most envs in one vector env of `evaluate_policies` (made in ~6 ms per env)."""
+
+
+def evaluate_policies(
+    cfg: Config, net: StackedMLP, layouts: Sequence[str], seeds: Sequence[int], episodes: int
+) -> list[dict[str, float]]:
+    """Deterministic evaluation of M policies at once: policy i, row i of `net` (a stack of
+    `DDPG.policy_net` rows, e.g. snapshots taken during training), on `layouts[i]` for `episodes`
+    episodes seeded from `seeds[i]`. Policy i gets what `evaluate(make_env(cfg, layouts[i]),
+    policy_i, episodes, seeds[i])` gives, bit for bit (tests/test_training.py), but the M envs step
+    together on vector envs of up to `EVAL_BATCH_ENVS` envs, with one batched forward pass acting
+    for all; an env whose episode ends starts its next one at once. `cfg` gives the env arguments
+    and time limit (not the layout)."""
+    if not (net.k == len(layouts) == len(seeds)):
+        raise ValueError(
+            f"need one layout and seed per policy: {net.k} policies, {len(layouts)} layouts, {len(seeds)} seeds"
+        )
+    out: list[dict[str, float]] = []
+    for lo in range(0, net.k, EVAL_BATCH_ENVS):
+        idx = list(range(lo, min(net.k, lo + EVAL_BATCH_ENVS)))
+        part = net if len(idx) == net.k else net.select(torch.tensor(idx))
+        out += _evaluate_together(cfg, part, [layouts[i] for i in idx], [seeds[i] for i in idx], episodes)
+    return out
+
+
+def _evaluate_together(
+    cfg: Config, net: StackedMLP, layouts: list[str], seeds: list[int], episodes: int
+) -> list[dict[str, float]]:
+    """`evaluate_policies` on one vector env (env i: policy i)."""
+    k = net.k
+    vec = make_vector_env([replace(cfg, layout=layout) for layout in layouts])
+    obs = np.zeros((k, vec.single_observation_space.shape[0]), dtype=np.float32)
+    rows: list[list[EpisodeStats]] = [[] for _ in range(k)]
+    tallies: list[_Tally] = [None] * k  # type: ignore[list-item]
+    closest, shortest = [math.nan] * k, [math.nan] * k
+
+    def start(ks: list[int]) -> None:
+        mask = np.zeros(k, dtype=bool)
+        mask[ks] = True
+        all_seeds: list[int | None] = [None] * k
+        for i in ks:
+            all_seeds[i] = episode_seed(seeds[i], len(rows[i]), stream=1)
+        fresh, info = vec.reset(seed=all_seeds, options={"reset_mask": mask})
+        for i in ks:
+            obs[i] = fresh[i]
+            tallies[i] = _Tally(tuple(info["position"][i]))
+            closest[i] = float(info["goal_distance_m"][i])
+            env = vec.envs[i]
+            shortest[i] = shortest_path_length(env.layout, env.arena_half_m)
+
+    start(list(range(k)))
+    active = list(range(k))
+    while active:
+        x = obs if len(active) == k else obs[active]
+        actions = net.forward_numpy(x.reshape(len(active), 1, -1), None if len(active) == k else active)[:, 0, :]
+        next_obs, reward, terminated, truncated, info = vec.step_envs(np.asarray(active), actions)
+        ended = []
+        for j, i in enumerate(active):
+            tallies[i].add(float(reward[j]), tuple(info["position"][i]), bool(info["collided"][i]))
+            closest[i] = min(closest[i], float(info["goal_distance_m"][i]))
+            obs[i] = next_obs[j]
+            if terminated[j] or truncated[j]:
+                stats = tallies[i].stats(info["is_success"][i], info["collisions"][i], 0, shortest[i])
+                stats.closest_m = closest[i]
+                rows[i].append(stats)
+                ended.append(i)
+        active = [i for i in active if len(rows[i]) < episodes]
+        again = [i for i in ended if len(rows[i]) < episodes]
+        if again:
+            start(again)
+    vec.close()
+    return [summarize(r) for r in rows]
 
 
 def summarize(rows: list[EpisodeStats]) -> dict[str, float]:

@@ -61,15 +61,21 @@ _VERSIONED = ("mujoco", "torch", "numpy", "gymnasium")
 
 def normalised_python(source: str) -> str:
     """The code of a Python source without what cannot change a result: comments, formatting and
-    docstrings (the normalised AST, `ast.dump`)."""
+    docstrings (the normalised AST, `ast.dump`). Every bare string statement goes, wherever it
+    stands: module, class and function docstrings, and the attribute docstrings after a field or
+    a constant."""
     tree = ast.parse(source)
     for node in ast.walk(tree):
-        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
-            body = node.body
-            first = body[0].value if body and isinstance(body[0], ast.Expr) else None
-            if isinstance(first, ast.Constant) and isinstance(first.value, str):
-                node.body = body[1:] or [ast.Pass()]
+        for name in ("body", "orelse", "finalbody"):
+            body = getattr(node, name, None)
+            if isinstance(body, list) and body and isinstance(body[0], ast.stmt):
+                kept = [s for s in body if not (isinstance(s, ast.Expr) and _is_string(s.value))]
+                setattr(node, name, kept or [ast.Pass()])
     return ast.dump(tree, annotate_fields=False, include_attributes=False)
+
+
+def _is_string(node: ast.expr) -> bool:
+    return isinstance(node, ast.Constant) and isinstance(node.value, str)
 
 
 def normalised_xml(text: str) -> str:

@@ -20,9 +20,12 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
     """Train a group of jobs over the same episodes (variants and seeds may differ), in lockstep,
     and evaluate each at its budgets; one result per job. Runs in a worker process."""
 
+    import torch
+
     from vcep_mj.checkpoint import read_file
     from vcep_mj.ddpg import DDPG
-    from vcep_mj.training import env_dims, evaluate, make_env, train_episodes, training_envs
+    from vcep_mj.nets import StackedMLP
+    from vcep_mj.training import env_dims, evaluate_policies, train_episodes, training_envs
 
     code = code_fingerprint()  # the code that runs, read before it runs
     jobs = [Job(**d) for d in job_dicts]
@@ -42,13 +45,11 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
                     f"checkpoint {job.start_checkpoint} is at episode {agent.members[k].episode}, "
                     f"not {job.first_episode - 1}"
                 )
-    # Evaluation resets every episode from its own seed, so the group can share these envs.
-    eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
-    curve_env = make_env(cfgs[0]) if any(j.curve_at for j in jobs) else None  # the training layout
-    curve_evals: list[dict[str, dict]] = [{} for _ in jobs]
+    # Evaluations: a snapshot of the policy when an agent reaches the episode; all of them run
+    # after training, stepped together (`evaluate_policies`: the numbers of evaluating then).
+    snapshots: list[tuple[int, str, str, StackedMLP]] = []  # (job, "curve" or a layout, episode, policy)
     keys = ("episode", "return", "success", "collisions", "capacity", "steps")
     curves: list[dict[str, list]] = [{key: [] for key in keys} for _ in jobs]
-    evals: list[dict[str, dict]] = [{} for _ in jobs]
 
     def on_episode(k: int, s) -> None:
         job = jobs[k]
@@ -59,14 +60,12 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
             path = checkpoint_path(Path(study_dir), job.variant, job.seed, s.episode)
             path.parent.mkdir(parents=True, exist_ok=True)
             agent.save(path, k=k)
-        if s.episode in job.curve_at:
-            assert curve_env is not None
-            curve_evals[k][str(s.episode)] = evaluate(curve_env, agent.policy(k), cfgs[k].eval_episodes, cfgs[k].seed)
-        if s.episode in job.eval_at:
-            policy = agent.policy(k)
-            evals[k][str(s.episode)] = {
-                layout: evaluate(e, policy, cfgs[k].eval_episodes, cfgs[k].seed) for layout, e in eval_envs.items()
-            }
+        if s.episode in job.curve_at or s.episode in job.eval_at:
+            policy = agent.policy_net.select(torch.tensor([k]))
+            if s.episode in job.curve_at:
+                snapshots.append((k, "curve", str(s.episode), policy))
+            if s.episode in job.eval_at:
+                snapshots.extend((k, layout, str(s.episode), policy) for layout in cfgs[k].eval_layouts)
 
     label = jobs[0].job_id if len(jobs) == 1 else f"{jobs[0].job_id} and {len(jobs) - 1} more jobs"
 
@@ -76,6 +75,21 @@ def run_group(job_dicts: list[dict], study_dir: str) -> list[dict]:
             print(f"  {label}: episode {s.episode} of {first}..{last}, {time.perf_counter() - t0:.0f} s", flush=True)
 
     train_episodes(envs, agent, first, last, on_episode_with_progress)
+    curve_evals: list[dict[str, dict]] = [{} for _ in jobs]
+    evals: list[dict[str, dict]] = [{} for _ in jobs]
+    if snapshots:
+        summaries = evaluate_policies(
+            cfgs[0],
+            StackedMLP.stack([policy for *_, policy in snapshots]),
+            [cfgs[k].layout if where == "curve" else where for k, where, _, _ in snapshots],
+            [cfgs[k].seed for k, *_ in snapshots],
+            cfgs[0].eval_episodes,
+        )
+        for (k, where, episode, _), summary in zip(snapshots, summaries, strict=True):
+            if where == "curve":
+                curve_evals[k][episode] = summary
+            else:
+                evals[k].setdefault(episode, {})[where] = summary
     wall = time.perf_counter() - t0
     ids = [j.job_id for j in jobs]
     return [
