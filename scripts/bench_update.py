@@ -5,8 +5,9 @@
 Trains K seeds of a preset in lockstep (vector env, default layout) for `--warm-episodes` twice:
 with the library's update (`vcep_mj.nets.denormals_flushed` around its arithmetic) and with
 subnormals kept (the flush replaced by a no-op, as before it existed). It reports the wall time of
-each and how many Adam moments have decayed below 1.2e-38 (subnormal: the moments of weights whose
-gradient stays exactly zero, as a saturated tanh output gives), then times `--updates` stacked
+each, how many Adam moments have decayed below 1.2e-38 (subnormal: the moments of weights whose
+gradient stays exactly zero, as a saturated tanh output gives) and whether the two trained the same
+weights bit for bit, then times `--updates` stacked
 updates (`DDPG.learn`, sampling included) of each trained state, from a fresh copy each round,
 alternating the two sides for `--rounds` rounds. One torch thread. A benchmark, not a test.
 """
@@ -27,6 +28,9 @@ import vcep_mj.ddpg as ddpg_module
 from vcep_mj.config import build_config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.training import env_dims, train_episodes, training_envs
+
+
+NETS = ("actor", "critic", "actor_target", "critic_target", "actor_average")
 
 
 def subnormal_share(t: torch.Tensor) -> float:
@@ -81,6 +85,8 @@ def main() -> None:
         states[keep], wall = warm_up(cfgs, args.warm_episodes, keep)
         shares = [subnormal_share(getattr(states[keep].nets, n).m) for n in ("actor_opt", "critic_opt")]
         print(f"  {label:15s} {wall:6.1f} s; subnormal Adam m: actor {shares[0]:.0%}, critic {shares[1]:.0%}")
+    same = all(torch.equal(getattr(states[True].nets, n).flat, getattr(states[False].nets, n).flat) for n in NETS)
+    print(f"  the same networks bit for bit: {same}")
     kept, flushed = [], []
     for r in range(args.rounds):
         kept.append(time_updates(states[True], args.updates, keep=True))

@@ -160,3 +160,28 @@ def test_policies_evaluated_together_equal_each_evaluated_alone(average):
     assert np.isfinite([r["spl"] for r in together]).all()
     with pytest.raises(ValueError, match="one layout and seed per policy"):
         evaluate_policies(cfgs[0], net, ["default"], [0], 1)
+
+
+def test_flushing_subnormals_in_the_update_changes_no_learned_weight():
+    """The update flushes subnormal floats (`vcep_mj.nets.denormals_flushed`); the moments it
+    zeroes are far below what moves a weight, so training without the flush learns the same
+    weights and returns bit for bit, while its Adam moments do hold subnormals."""
+    import contextlib
+
+    import vcep_mj.ddpg as ddpg_module
+
+    cfgs = [Config(seed=s, learning_starts=64, episodes=10) for s in range(2)]
+    flushed, flushed_stats = _together(cfgs, 10)
+    real = ddpg_module.denormals_flushed
+    ddpg_module.denormals_flushed = contextlib.nullcontext  # type: ignore[assignment]
+    try:
+        kept, kept_stats = _together(cfgs, 10)
+    finally:
+        ddpg_module.denormals_flushed = real
+    m = kept.nets.actor_opt.m
+    assert bool(((m != 0) & (m.abs() < torch.finfo(torch.float32).tiny)).any()), "no subnormals: nothing tested"
+    fm = flushed.nets.actor_opt.m
+    assert not bool(((fm != 0) & (fm.abs() < torch.finfo(torch.float32).tiny)).any())
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        assert torch.equal(getattr(kept.nets, name).flat, getattr(flushed.nets, name).flat), name
+    assert _rows(kept_stats[0] + kept_stats[1]) == _rows(flushed_stats[0] + flushed_stats[1])
