@@ -29,7 +29,6 @@ from vcep_mj.config import build_config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.training import env_dims, train_episodes, training_envs
 
-
 NETS = ("actor", "critic", "actor_target", "critic_target", "actor_average")
 
 

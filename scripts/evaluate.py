@@ -3,10 +3,16 @@
     python scripts/evaluate.py runs/vcep0 --layout heldout_cluttered --episodes 20
     python scripts/evaluate.py runs/vcep0/checkpoints/episode_000100.pt --record-episode 3
     python scripts/evaluate.py --baseline --layout slalom
+    python scripts/evaluate.py runs/random0 --layout random --episodes 100 --failures
 
 Prints and saves (`--out`, default: the run folder's `evaluation/`) a summary per policy: success
 rate, collisions, path length, SPL and return. With a checkpoint, the scripted baseline runs too
-on the same episodes, unless `--no-baseline`. Exit code 2 on bad input.
+on the same episodes, unless `--no-baseline`. With `--failures`, one line per failed episode of
+each policy: how it ended (the time limit, or a collision with `collision="terminate"`), the
+collisions on the way, how close it came to the goal, the grid's shortest path, and whether the
+oracle (`vcep_mj.planner`: a search over the env's own physics with the whole map known) reaches
+the goal from that episode's start: a failure the oracle shares is the layout's, not the policy's.
+Saved as `failures_<layout>.json`. Exit code 2 on bad input.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
 from vcep_mj.fileio import atomic_write_json
 from vcep_mj.layouts import layout_label
+from vcep_mj.planner import plan_layout
 from vcep_mj.recording import EpisodeRecorder, gl_available
 from vcep_mj.training import episode_seed, make_env, run_episode, summarize
 
@@ -29,9 +36,10 @@ def _checkpoint_path(target: Path) -> Path:
     return target / "checkpoints" / "last.pt" if target.is_dir() else target
 
 
-def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_args) -> dict:
+def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_args) -> tuple[dict, list[dict]]:
+    """The summary of `args.episodes` deterministic episodes, and (with `--failures`) the failed ones."""
     env = make_env(cfg, layout=args.layout, render_mode="rgb_array" if video else None, **env_args)
-    rows = []
+    rows, layouts = [], []
     for i in range(args.episodes):
         reset()
         recorder = None
@@ -43,6 +51,7 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_a
         else:
             with recorder:
                 rows.append(run_episode(env, act, seed, on_step=recorder, spl=True))
+        layouts.append(env.unwrapped.layout)  # this episode's, its start pose jittered
     env.close()
     summary = {"policy": name, "layout": args.layout, **summarize(rows)}
     print(
@@ -51,7 +60,39 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_a
         f"closest to the goal {summary['closest_m']:.2f} m, "
         f"return {summary['return']:.1f} ({args.episodes} episodes)"
     )
-    return summary
+    failures = []
+    if args.failures:
+        rays = {key: env_args.get(key, getattr(cfg, key)) for key in ("n_rays", "ray_angle_deg")}  # the oracle's
+        for i, (row, layout) in enumerate(zip(rows, layouts, strict=True)):
+            if not row.success:
+                failures.append(_failure(i, row, layout, cfg, rays))
+                f = failures[-1]
+                print(
+                    f"  {name} failed episode {i}: {f['ended']}, {f['collisions']} collisions, closest "
+                    f"{f['closest_m']:.2f} m, shortest path {f['shortest_path_m']:.2f} m, oracle "
+                    f"{'reaches the goal' if f['oracle_solves'] else 'finds no way either'}"
+                )
+        print(
+            f"  {name}: {len(failures)} failed episodes, "
+            f"{sum(not f['oracle_solves'] for f in failures)} of them unsolvable by the oracle too"
+        )
+    return summary, failures
+
+
+def _failure(i: int, row, layout, cfg: Config, rays: dict) -> dict:
+    """One failed episode: how it ended, and whether the oracle solves its start."""
+    timed_out = row.steps >= cfg.max_episode_steps
+    oracle = plan_layout(layout, start_noise_m=0.0, start_noise_yaw_deg=0.0, **rays)
+    return {
+        "episode": i,
+        "ended": "time limit" if timed_out else "collision",
+        "steps": row.steps,
+        "collisions": row.collisions,
+        "closest_m": row.closest_m,
+        "shortest_path_m": row.shortest_path_m,
+        "oracle_solves": oracle.found,
+        "layout": layout.to_dict(),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-episode-steps", type=int, default=None, help="time limit (default: the run's)")
     p.add_argument("--record-episode", type=int, default=0, help="episode to record as mp4 + MCAP (-1: none)")
     p.add_argument("--out", type=Path, default=None, help="output folder")
+    p.add_argument("--failures", action="store_true", help="list the failed episodes, with the oracle's verdict")
     args = p.parse_args(argv)
     if args.episodes < 1:
         fail(f"--episodes must be >= 1, got {args.episodes}")
@@ -100,15 +142,23 @@ def main(argv: list[str] | None = None) -> int:
     video, reason = gl_available()
     if not video:
         print(f"note: mp4 off, no OpenGL for offscreen rendering ({reason})")
-    summaries = []
+    summaries, failures = [], {}
     if agent is not None:
-        summaries.append(evaluate_policy("ddpg", agent.policy(), lambda: None, cfg, args, out, video))
+        summary, failures["ddpg"] = evaluate_policy("ddpg", agent.policy(), lambda: None, cfg, args, out, video)
+        summaries.append(summary)
     if agent is None or not args.no_baseline:
         policy = ScriptedPolicy()
-        summaries.append(evaluate_policy("baseline", policy, policy.reset, cfg, args, out, video, **SENSORS))
+        summary, failures["baseline"] = evaluate_policy(
+            "baseline", policy, policy.reset, cfg, args, out, video, **SENSORS
+        )
+        summaries.append(summary)
     path = out / f"summary_{layout_label(args.layout)}.json"
     atomic_write_json(path, summaries)
     print(f"wrote {path}")
+    if args.failures:
+        path = out / f"failures_{layout_label(args.layout)}.json"
+        atomic_write_json(path, failures)
+        print(f"wrote {path}")
     return 0
 
 

@@ -326,3 +326,26 @@ def test_background_video_writer_keeps_order_and_reports_errors(tmp_path):
                 bad.append_data(f)
             bad.close()
         bad.close()  # idempotent, and it does not raise the same error again
+
+
+def test_evaluate_failures_say_how_each_ended_and_whether_the_oracle_solves_it(tmp_path):
+    """A start 0.3 m from a wall, facing it (less than one turning circle): every episode collides
+    (and respawns, the default) until the time limit, and the oracle finds no way either. The
+    default layout with a 5-step limit: the rules run out of time on a layout the oracle solves."""
+    trapped = tmp_path / "trapped.json"
+    trapped.write_text(json.dumps({"boxes": [], "start": [2.2, 0.0, 0.0], "goal": [-2.0, 0.0], "name": "trapped"}))
+    runs = [
+        ([str(trapped)], "trapped", False),
+        (["default", "--max-episode-steps", "5"], "default", True),
+    ]
+    for layout_args, label, solvable in runs:
+        out = tmp_path / label
+        args = ["--baseline", "--episodes", "2", "--record-episode", "-1", "--failures", "--out", str(out)]
+        r = subprocess.run(EVALUATE + args + ["--layout", *layout_args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        failures = json.loads((out / f"failures_{label}.json").read_text())["baseline"]
+        assert [f["episode"] for f in failures] == [0, 1]
+        assert all(f["oracle_solves"] is solvable for f in failures)
+        assert all(f["ended"] == "time limit" and (f["collisions"] == 0) is solvable for f in failures)
+        verdict = "reaches the goal" if solvable else "finds no way either"
+        assert r.stdout.count(verdict) == 2 and f"2 failed episodes, {0 if solvable else 2} of them" in r.stdout
