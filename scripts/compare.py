@@ -140,10 +140,17 @@ def main() -> int:
             out / "jobs" / "invocations.jsonl", command, len(results) - already, wall, workers, args.group_size
         )
     references, reference_note = {}, None
-    if study.references and not args.report_only:
+    if study.references:
         ref_seeds = seeds[: study.reference_seeds]
         references, reference_note = reference_results(
-            out, list(study.references), ref_seeds, budgets, overrides, code_fingerprint()
+            out,
+            list(study.references),
+            ref_seeds,
+            budgets,
+            overrides,
+            code_fingerprint(),
+            workers=workers if isinstance(workers, int) else 1,
+            run_missing=not args.report_only,
         )
     report = write_report(
         out,

@@ -346,6 +346,14 @@ def test_a_reference_learner_trains_and_is_evaluated_like_a_job(tmp_path):
     assert run["evals"]["3"]["default"]["episodes"] == 2
     again, _ = reference_results(tmp_path, ["sb3_td3_64"], [0], [2, 3], overrides, "code", log=print)
     assert again["sb3_td3_64"][0]["wall_s"] == run["wall_s"]  # reused, not retrained
+    # Seed 1 is missing: --report-only leaves it out; two worker processes train what is missing,
+    # and give what one process gives (each run is seeded and single-threaded).
+    only, _ = reference_results(tmp_path, ["sb3_td3_64"], [0, 1], [2, 3], overrides, "code", run_missing=False)
+    assert [r["seed"] for r in only["sb3_td3_64"]] == [0]
+    (tmp_path / "jobs" / "ref_sb3_td3_64_seed0.json").unlink()
+    both, _ = reference_results(tmp_path, ["sb3_td3_64"], [0, 1], [2, 3], overrides, "code", workers=2)
+    assert [r["seed"] for r in both["sb3_td3_64"]] == [0, 1]
+    assert both["sb3_td3_64"][0]["curve"] == run["curve"] and both["sb3_td3_64"][0]["evals"] == run["evals"]
 
 
 def test_study_file_keys_reach_the_definition(tmp_path):

@@ -87,14 +87,24 @@ def run_reference(name: str, seed: int, budgets: list[int], overrides: dict) -> 
 
 
 def reference_results(
-    study_dir: Path, names: list[str], seeds: list[int], budgets: list[int], overrides: dict, code: str, log=print
+    study_dir: Path,
+    names: list[str],
+    seeds: list[int],
+    budgets: list[int],
+    overrides: dict,
+    code: str,
+    log=print,
+    workers: int = 1,
+    run_missing: bool = True,
 ) -> tuple[dict[str, list[dict]], str | None]:
-    """Per reference name, its runs (one per seed, finished ones reused); or ({}, a note) when
-    SB3 is not installed."""
+    """Per reference name, its runs (one per seed, finished ones reused, the missing ones trained
+    on `workers` processes at once, each written as it finishes); or ({}, a note) when SB3 is not
+    installed. With `run_missing=False`, only the finished runs (`compare.py --report-only`)."""
     version = sb3_version()
     if version is None:
         return {}, 'Stable-Baselines3 is not installed (`pip install -e ".[bench]"`): reference rows skipped.'
-    out: dict[str, list[dict]] = {}
+    done: dict[tuple[str, int], dict] = {}
+    missing: list[tuple[str, int, dict, Path]] = []
     for name in names:
         if name not in REFERENCES:
             raise ValueError(f"unknown reference {name!r}; allowed: {list(REFERENCES)}")
@@ -102,17 +112,39 @@ def reference_results(
             definition = {"name": name, "seed": seed, "budgets": sorted(budgets), "overrides": overrides}
             key = {"definition": definition, "sb3": version, "code": code}
             path = Path(study_dir) / "jobs" / f"ref_{name}_seed{seed}.json"
-            result = None
             if path.exists():
                 try:
                     stored = json.loads(path.read_text())
-                    result = stored if {k: stored.get(k) for k in key} == key else None
+                    if {k: stored.get(k) for k in key} == key:
+                        done[(name, seed)] = stored
+                        continue
                 except ValueError:
-                    result = None
-            if result is None:
-                log(f"reference {name}, seed {seed}: training {max(budgets)} episodes")
-                result = {**key, **run_reference(name, seed, budgets, overrides)}
-                path.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_json(path, result, indent=None)
-            out.setdefault(name, []).append({"seed": seed, **result})
+                    pass
+            missing.append((name, seed, key, path))
+
+    def keep(name: str, seed: int, key: dict, path: Path, run: dict) -> None:
+        done[(name, seed)] = {**key, **run}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(path, done[(name, seed)], indent=None)
+        log(f"reference {name}, seed {seed}: done in {run['wall_s']:.0f} s")
+
+    if missing and run_missing:
+        for name, seed, _, _ in missing:
+            log(f"reference {name}, seed {seed}: training {max(budgets)} episodes")
+        if workers <= 1 or len(missing) == 1:
+            for name, seed, key, path in missing:
+                keep(name, seed, key, path, run_reference(name, seed, budgets, overrides))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(min(workers, len(missing)), mp_context=mp.get_context("spawn")) as pool:
+                futures = {pool.submit(run_reference, m[0], m[1], budgets, overrides): m for m in missing}
+                for future in as_completed(futures):
+                    keep(*futures[future], future.result())
+    out: dict[str, list[dict]] = {}
+    for name in names:
+        for seed in seeds:
+            if (name, seed) in done:
+                out.setdefault(name, []).append({"seed": seed, **done[(name, seed)]})
     return out, None
