@@ -5,16 +5,22 @@
     python scripts/check_layouts.py --layouts default my_layout.json --starts 0
     python scripts/check_layouts.py --write docs/HELDOUT.md
     python scripts/check_layouts.py --random 40          # and 40 draws of the `tuned` training world
+    python scripts/check_layouts.py --paths 400          # path lengths only: the suite against 400 draws
 
 A layout the search cannot solve from its start caps every policy's success there at 0, and a
 share of jittered starts it cannot solve caps it at that share: a benchmark should not ask for it.
 The sensors matter because any ray closer than `d_min` is a collision: the paper's three rays
 (+-45 degrees) and PathPlanning-v1's nine (+-90 degrees, side rays too) are checked apart.
+
+`--paths N` skips the search and compares how far each held-out layout makes the robot go with N
+draws of the training world: the grid's shortest collision-free path (`layouts.shortest_path_length`)
+and the detour ratio, that path over the straight start-goal distance.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import sys
@@ -27,7 +33,7 @@ from vcep_mj.cli import ArgumentParser
 from vcep_mj.config import Config, build_config
 from vcep_mj.env import PathPlanningEnv
 from vcep_mj.fileio import atomic_write_text
-from vcep_mj.layouts import HELDOUT_SUITE, layout_label, random_layout, resolve_layout_name
+from vcep_mj.layouts import HELDOUT_SUITE, layout_label, random_layout, resolve_layout_name, shortest_path_length
 from vcep_mj.planner import SENSOR_SETS, plan_layout
 
 
@@ -46,6 +52,33 @@ def check(layout: str, sensors: dict, starts: int) -> dict:
     }
 
 
+def _path(layout) -> tuple[float, float]:
+    """(shortest path m, detour ratio) of a layout from its nominal start."""
+    length = shortest_path_length(layout, 2.5)
+    return length, length / math.dist(layout.start[:2], layout.goal)
+
+
+def paths(layouts: list[str], draws: int) -> int:
+    """How long the held-out paths are beside the training world's (`--paths`)."""
+    rng, spec = np.random.default_rng(0), build_config("tuned").random_spec()
+    turn = PathPlanningEnv().turn_radius_m
+    world = np.array([_path(random_layout(rng, 2.5, spec, turn_radius_m=turn)) for _ in range(draws)])
+    world = world[np.isfinite(world[:, 0])]
+    print("| layout | shortest path (m) | detour ratio | longer than this share of the training world's paths |")
+    print("|---|---|---|---|")
+    for name in layouts:
+        env = PathPlanningEnv(layout=name)
+        length, ratio = _path(env.layout)
+        print(f"| {layout_label(name)} | {length:.2f} | {ratio:.2f} | {np.mean(world[:, 0] < length):.2f} |")
+    q = np.percentile(world, [50, 90, 100], axis=0)
+    print(
+        f"Training world (`tuned`, `random`, {len(world)} draws with a path): shortest path median {q[0, 0]:.2f} m, "
+        f"90th percentile {q[1, 0]:.2f} m, longest {q[2, 0]:.2f} m; detour ratio median {q[0, 1]:.2f}, 90th "
+        f"percentile {q[1, 1]:.2f}; {np.mean(world[:, 1] > 1.5):.1%} of draws above 1.5."
+    )
+    return 0
+
+
 def main() -> int:
     p = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--layouts", nargs="+", default=list(HELDOUT_SUITE), help="names or layout files")
@@ -55,7 +88,12 @@ def main() -> int:
     p.add_argument(
         "--random", type=int, default=0, help="also this many draws of the `tuned` preset's training world (v1 sensors)"
     )
+    p.add_argument(
+        "--paths", type=int, default=0, help="only path lengths: the layouts against this many training-world draws"
+    )
     args = p.parse_args()
+    if args.paths:
+        return paths(args.layouts, args.paths)
     if args.starts < 0:
         p.error(f"--starts must be >= 0, got {args.starts}")
     for name in args.layouts:
