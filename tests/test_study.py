@@ -348,8 +348,8 @@ def test_a_reference_learner_trains_and_is_evaluated_like_a_job(tmp_path):
     assert again["sb3_td3_64"][0]["wall_s"] == run["wall_s"]  # reused, not retrained
     # Seed 1 is missing: --report-only leaves it out; two worker processes train what is missing,
     # and give what one process gives (each run is seeded and single-threaded).
-    only, _ = reference_results(tmp_path, ["sb3_td3_64"], [0, 1], [2, 3], overrides, "code", run_missing=False)
-    assert [r["seed"] for r in only["sb3_td3_64"]] == [0]
+    only, note = reference_results(tmp_path, ["sb3_td3_64"], [0, 1], [2, 3], overrides, "code", run_missing=False)
+    assert [r["seed"] for r in only["sb3_td3_64"]] == [0] and "not run yet: sb3_td3_64 seed 1" in note
     (tmp_path / "jobs" / "ref_sb3_td3_64_seed0.json").unlink()
     both, _ = reference_results(tmp_path, ["sb3_td3_64"], [0, 1], [2, 3], overrides, "code", workers=2)
     assert [r["seed"] for r in both["sb3_td3_64"]] == [0, 1]

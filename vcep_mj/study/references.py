@@ -99,7 +99,8 @@ def reference_results(
 ) -> tuple[dict[str, list[dict]], str | None]:
     """Per reference name, its runs (one per seed, finished ones reused, the missing ones trained
     on `workers` processes at once, each written as it finishes); or ({}, a note) when SB3 is not
-    installed. With `run_missing=False`, only the finished runs (`compare.py --report-only`)."""
+    installed. With `run_missing=False`, only the finished runs (`compare.py --report-only`), and a
+    note naming the missing ones."""
     version = sb3_version()
     if version is None:
         return {}, 'Stable-Baselines3 is not installed (`pip install -e ".[bench]"`): reference rows skipped.'
@@ -147,4 +148,6 @@ def reference_results(
         for seed in seeds:
             if (name, seed) in done:
                 out.setdefault(name, []).append({"seed": seed, **done[(name, seed)]})
-    return out, None
+    left = [f"{name} seed {seed}" for name, seed, _, _ in missing if (name, seed) not in done]
+    note = f"reference runs not run yet: {', '.join(left)} (a run of compare.py without --report-only trains them)."
+    return out, (note if left else None)
