@@ -52,6 +52,13 @@ def check(layout: str, sensors: dict, starts: int) -> dict:
     }
 
 
+def training_world(n: int) -> list:
+    """n draws of the `tuned` preset's training world, as an env draws them (seed stream 0 here)."""
+    rng, spec = np.random.default_rng(0), build_config("tuned").random_spec()
+    turn = PathPlanningEnv().turn_radius_m
+    return [random_layout(rng, 2.5, spec, turn_radius_m=turn) for _ in range(n)]
+
+
 def _path(layout) -> tuple[float, float]:
     """(shortest path m, detour ratio) of a layout from its nominal start."""
     length = shortest_path_length(layout, 2.5)
@@ -60,9 +67,7 @@ def _path(layout) -> tuple[float, float]:
 
 def paths(layouts: list[str], draws: int) -> int:
     """How long the held-out paths are beside the training world's (`--paths`)."""
-    rng, spec = np.random.default_rng(0), build_config("tuned").random_spec()
-    turn = PathPlanningEnv().turn_radius_m
-    world = np.array([_path(random_layout(rng, 2.5, spec, turn_radius_m=turn)) for _ in range(draws)])
+    world = np.array([_path(layout) for layout in training_world(draws)])
     world = world[np.isfinite(world[:, 0])]
     print("| layout | shortest path (m) | detour ratio | longer than this share of the training world's paths |")
     print("|---|---|---|---|")
@@ -120,11 +125,7 @@ def main() -> int:
         print(lines[-1], flush=True)
     summary = f"Unsolvable from their start: {', '.join(unsolvable) if unsolvable else 'none'}."
     if args.random:
-        # the training world of the default preset, drawn as an env draws it (seed stream 0 here)
-        cfg = build_config("tuned")
-        rng, spec = np.random.default_rng(0), cfg.random_spec()
-        turn = PathPlanningEnv().turn_radius_m
-        draws = [random_layout(rng, 2.5, spec, turn_radius_m=turn) for _ in range(args.random)]
+        draws = training_world(args.random)
         solved = sum(plan_layout(layout, **SENSOR_SETS["v1"]).found for layout in draws)
         summary += f" Training world (`tuned`, `random`): {solved} of {args.random} draws solvable from their start."
     minutes = (time.perf_counter() - t0) / 60

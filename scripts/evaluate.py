@@ -18,6 +18,7 @@ Saved as `failures_<layout>.json`. Exit code 2 on bad input.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 
@@ -79,10 +80,18 @@ def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_a
     return summary, failures
 
 
+@functools.cache
+def _oracle_solves(layout, n_rays: int, ray_angle_deg: float) -> bool:
+    """Whether the oracle reaches the goal from the layout's start with these rays (asked once per
+    episode even when both policies fail it with the same sensors)."""
+    return plan_layout(
+        layout, start_noise_m=0.0, start_noise_yaw_deg=0.0, n_rays=n_rays, ray_angle_deg=ray_angle_deg
+    ).found
+
+
 def _failure(i: int, row, layout, cfg: Config, rays: dict) -> dict:
     """One failed episode: how it ended, and whether the oracle solves its start."""
     timed_out = row.steps >= cfg.max_episode_steps
-    oracle = plan_layout(layout, start_noise_m=0.0, start_noise_yaw_deg=0.0, **rays)
     return {
         "episode": i,
         "ended": "time limit" if timed_out else "collision",
@@ -90,7 +99,7 @@ def _failure(i: int, row, layout, cfg: Config, rays: dict) -> dict:
         "collisions": row.collisions,
         "closest_m": row.closest_m,
         "shortest_path_m": row.shortest_path_m,
-        "oracle_solves": oracle.found,
+        "oracle_solves": _oracle_solves(layout, **rays),
         "layout": layout.to_dict(),
     }
 
