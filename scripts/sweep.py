@@ -6,6 +6,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep generalise     # the learner on `random`, into studies/sweep_generalise_tuning
     python scripts/sweep.py --sweep averaging      # a Polyak-averaged policy (5 seeds), into studies/sweep_averaging
     python scripts/sweep.py --sweep generalise5    # reward and memory on `random` (5 seeds), studies/sweep_generalise5
+    python scripts/sweep.py --sweep world          # the random world itself (5 seeds), into studies/sweep_world
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -29,8 +30,18 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep, summarise, write_table
+from vcep_mj.study.sweep import (
+    TUNED_3_RAYS,
+    SweepJob,
+    finished_jobs,
+    run_sweep,
+    seed_scores,
+    summarise,
+    write_table,
+)
 
 # tuning: the paper's learner with a long horizon and a replay buffer that keeps everything
 # (DESIGN.md section 7: the learner works there); each row changes one thing.
@@ -105,6 +116,33 @@ GENERALISE5 = {
     "history4": {"history": 4},
 }
 
+# world (session 8): what the random training world asks of the `tuned` preset as it is now (written
+# out), 5 seeds x 2000 episodes. docs/FAILURES.md: the held-out layouts the policies fail on have
+# longer paths than nearly any training draw (a wall across the way, start and goal far apart).
+# Rows train on different worlds, so all are validated on the same two worlds (fresh draws from the
+# evaluation seed stream, never the held-out suite): the tuned world, and a wide one with both changes.
+WORLD_BASE = {**GENERALISE5_BASE}
+TUNED_WORLD = {
+    "random_boxes": [3, 6],
+    "random_box_half_m": [0.15, 0.5],
+    "random_walls": [0, 2],
+    "random_wall_length_m": [1.0, 3.0],
+    "random_blocked_share": 0.5,
+    "random_heading": True,
+    "random_turn_room": True,
+    "random_min_start_goal_m": 3.0,
+    "random_blocked_by_wall_share": 0.0,
+}
+FAR = {"random_min_start_goal_m": 4.0}  # straight lines of 4 to 6.2 m: paths like the suite's longest
+WALL_ACROSS = {"random_blocked_by_wall_share": 0.5, "random_wall_length_m": [1.5, 4.0]}  # a long wall in the way
+WORLD_VALIDATION = {"val_tuned": TUNED_WORLD, "val_wide": {**TUNED_WORLD, **FAR, **WALL_ACROSS}}
+WORLD = {
+    "tuned": {},
+    "far4": FAR,
+    "wall_across": WALL_ACROSS,
+    "far4_wall_across": {**FAR, **WALL_ACROSS},
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -119,6 +157,10 @@ class Sweep:
     eval_layout: str = "default"
     eval_every: int = 50
     seeds: int = 3
+    validation: dict | None = None  # shared validation worlds (`SweepJob.validation`), else `eval_layout`
+
+    def scored_on(self) -> str | list[str]:
+        return list(self.validation) if self.validation else self.eval_layout
 
 
 SWEEPS = {
@@ -130,6 +172,9 @@ SWEEPS = {
     "averaging": Sweep(AVERAGING_BASE, AVERAGING, 1000, 20, Path("studies/sweep_averaging"), seeds=5),
     "generalise5": Sweep(
         GENERALISE5_BASE, GENERALISE5, 2000, 20, Path("studies/sweep_generalise5"), "random", "random", 250, 5
+    ),
+    "world": Sweep(
+        WORLD_BASE, WORLD, 2000, 20, Path("studies/sweep_world"), "random", "random", 250, 5, WORLD_VALIDATION
     ),
 }
 
@@ -149,7 +194,13 @@ def sweep_jobs(
     if sweep.layout != "default":
         common["layout"] = sweep.layout
     return [
-        SweepJob(row, {**common, **sweep.base, **sweep.rows[row]}, list(range(seeds)), sweep.rows[row])
+        SweepJob(
+            row,
+            {**common, **sweep.base, **sweep.rows[row]},
+            list(range(seeds)),
+            sweep.rows[row],
+            validation=sweep.validation,
+        )
         for row in only or sweep.rows
     ]
 
@@ -162,12 +213,23 @@ def section(
     job = jobs[0].overrides
     worker_min = sum(r["wall_s"] for r in results.values()) / 60
     base_text = ", ".join(f"{k}={v}" for k, v in sweep.base.items())
-    where = (
-        "Training and evaluation on the `default` layout only."
-        if sweep.layout == "default"
-        else f"Training on `{sweep.layout}`, validation on `{sweep.eval_layout}` (fresh layouts of the training "
-        "distribution, evaluation seed stream); no held-out layout is used."
-    )
+    if sweep.validation:
+        worlds = "; ".join(
+            f"`{name}`: " + ", ".join(f"{k.removeprefix('random_')}={v}" for k, v in world.items())
+            for name, world in sweep.validation.items()
+        )
+        where = (
+            f"Training on `{sweep.layout}` (each row's own world), validation on the same fresh `random` layouts "
+            f"for every row, from two worlds ({worlds}; evaluation seed stream, the score their mean); no held-out "
+            "layout is used."
+        )
+    elif sweep.layout == "default":
+        where = "Training and evaluation on the `default` layout only."
+    else:
+        where = (
+            f"Training on `{sweep.layout}`, validation on `{sweep.eval_layout}` (fresh layouts of the training "
+            "distribution, evaluation seed stream); no held-out layout is used."
+        )
     header = [
         f"## Sweep `{name}`",
         "",
@@ -181,7 +243,15 @@ def section(
         f"({job['eval_episodes']} deterministic episodes), {len(jobs[0].seeds)} seeds each.",
         "",
     ]
-    return header + summarise(results, [j.name for j in jobs], sweep.eval_layout) + [""]
+    lines = summarise(results, [j.name for j in jobs], sweep.scored_on())
+    if sweep.validation:
+        lines += ["", "Final success per validation world (mean over seeds):", ""]
+        lines += ["| configuration | " + " | ".join(sweep.validation) + " |", "|---|" + "---|" * len(sweep.validation)]
+        for job in jobs:
+            if job.name in results:
+                finals = [np.mean([s["final"] for s in seed_scores(results[job.name], n)]) for n in sweep.validation]
+                lines.append(f"| {job.name} | " + " | ".join(f"{f:.2f}" for f in finals) + " |")
+    return header + lines + [""]
 
 
 def main() -> int:
@@ -219,6 +289,9 @@ def main() -> int:
         "For `generalise5` (written before each row ran): a row joins the preset by `generalise`'s rule (final "
         "validation success at least 0.05 above `tuned`'s without a lower AUC), here over 5 seeds; of several, the "
         "highest final. "
+        "For `world` (written before it ran): a row's world replaces the preset's if its final validation success "
+        "(the mean of its two shared validation worlds) beats `tuned`'s by at least 0.05 without a lower AUC; of "
+        "several, the highest final. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "

@@ -275,6 +275,66 @@ def test_turn_room_keeps_starts_the_robot_can_turn_away_from():
     assert not all(has_turn_room(random_layout(rng, 2.5, plain), 2.5, r) for _ in range(100))
 
 
+def _circles_without_collision(layout: Layout, steer: float) -> bool:
+    """Full steering one way for 9 s (two full turns) from `layout`'s start, with both sensor sets."""
+    for rays, spread in ((3, 45.0), (9, 90.0)):
+        env = PathPlanningEnv(layout=layout, n_rays=rays, ray_angle_deg=spread, collision="terminate")
+        env.reset(seed=0)
+        for _ in range(90):
+            if env.step(np.array([steer], dtype=np.float32))[2]:
+                return False
+    return True
+
+
+def test_a_start_with_turn_room_can_circle_without_collision():
+    from vcep_mj.layouts import TURN_CENTRE_AHEAD_M, TURN_MARGIN_M, has_turn_room
+
+    r = 0.5 / 1.5
+    # Facing the east wall (inner face at x = 2.5): the last start with turn room, by the formula...
+    last = 2.5 - TURN_CENTRE_AHEAD_M - r - TURN_MARGIN_M
+    assert has_turn_room(Layout((), (last - 0.005, 0.0, 0.0), (-2.0, 0.0), "t"), 2.5, r)
+    assert not has_turn_room(Layout((), (last + 0.005, 0.0, 0.0), (-2.0, 0.0), "t"), 2.5, r)
+    # ...circles both ways with either sensor set, as does one further back.
+    for x in (last - 0.005, last - 0.3):
+        for steer in (1.0, -1.0):
+            assert _circles_without_collision(Layout((), (x, 0.0, 0.0), (-2.0, 0.0), "t"), steer)
+    # Where the check without the spin-up shift still passed (the start's side points as centres),
+    # the robot hits the wall: the first full turn from rest is wider than the steady circle.
+    old_last = 2.5 - r - TURN_MARGIN_M
+    assert not _circles_without_collision(Layout((), (old_last - 0.005, 0.0, 0.0), (-2.0, 0.0), "t"), 1.0)
+
+
+def test_jittered_starts_of_a_turn_room_world_keep_their_turn_room():
+    from vcep_mj.layouts import has_turn_room
+
+    cfg = Config(layout="random", random_heading=True, random_walls=(0, 2), random_turn_room=True)
+    env = PathPlanningEnv(layout="random", random_spec=cfg.random_spec(), start_noise_m=0.1, start_noise_yaw_deg=10)
+    for seed in range(40):
+        env.reset(seed=seed)
+        assert has_turn_room(env.layout, 2.5, env.turn_radius_m)
+
+
+def test_far_starts_and_walls_across_the_line():
+    from vcep_mj.layouts import shortest_path_length
+
+    spec = RandomLayoutSpec(blocked_share=1.0, blocked_by_wall_share=0.5, min_start_goal_m=4.5, random_heading=True)
+    layouts = _draws(spec, 200)
+    assert all(math.dist(la.start[:2], la.goal) >= 4.5 for la in layouts)
+    assert all(segment_blocked(la) for la in layouts)
+    # walls=(0, 0): the only thin boxes are the walls put across the line
+    crossed = [any(min(b.half_x, b.half_y) == 0.05 for b in la.boxes) for la in layouts]
+    assert np.mean(crossed) == pytest.approx(0.5, abs=0.1)  # binomial sd at n = 200: 0.035
+    assert all(has_free_path(la, 2.5) for la in layouts)
+    far = np.median([shortest_path_length(la, 2.5) for la in layouts[:60]])
+    near = np.median([shortest_path_length(la, 2.5) for la in _draws(RandomLayoutSpec(), 60)])
+    assert far > near + 1.0
+    with pytest.raises(ValueError, match="random_blocked_by_wall_share must be in"):
+        Config(random_blocked_by_wall_share=1.5)
+    with pytest.raises(ValueError, match="random_min_start_goal_m must be in"):
+        Config(random_min_start_goal_m=-1)
+    assert Config(random_min_start_goal_m=4.5).random_spec().min_start_goal_m == 4.5
+
+
 def test_a_stored_sweep_job_stays_valid_when_config_gains_a_field(tmp_path):
     from vcep_mj.fileio import atomic_write_json
     from vcep_mj.study.sweep import SweepJob, finished_jobs

@@ -109,7 +109,14 @@ class Config:
     """Random layouts: start heading uniform (else facing the goal)."""
     random_turn_room: bool = RandomLayoutSpec.turn_room
     """Random layouts: only starts where a turning circle of the robot fits beside it
-    (`layouts.has_turn_room`): without it some starts face a wall too close to turn away from."""
+    (`layouts.has_turn_room`), the jittered start of each episode too: without it some starts face a
+    wall too close to turn away from."""
+    random_min_start_goal_m: float = RandomLayoutSpec.min_start_goal_m
+    """Random layouts: least straight start-goal distance in metres, in [0, 6] (the arena's diagonal
+    inside its 0.3 m margin is 6.2 m)."""
+    random_blocked_by_wall_share: float = RandomLayoutSpec.blocked_by_wall_share
+    """Random layouts: of those whose line is blocked, the share blocked by a wall segment across it
+    (its length from `random_wall_length_m`; the gap is at one end or both) instead of a box."""
     # ---- networks and optimisation
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden layer widths of actor and critic (the paper: two layers)."""
@@ -276,6 +283,8 @@ class Config:
             "walls": "random_walls",
             "wall_length_m": "random_wall_length_m",
             "blocked_share": "random_blocked_share",
+            "blocked_by_wall_share": "random_blocked_by_wall_share",
+            "min_start_goal_m": "random_min_start_goal_m",
         }
         try:
             return self._random_spec()
@@ -294,6 +303,8 @@ class Config:
             blocked_share=self.random_blocked_share,
             random_heading=self.random_heading,
             turn_room=self.random_turn_room,
+            min_start_goal_m=float(self.random_min_start_goal_m),
+            blocked_by_wall_share=float(self.random_blocked_by_wall_share),
         )
 
     def evaluates_at(self, episode: int) -> bool:

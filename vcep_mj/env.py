@@ -18,6 +18,7 @@ from vcep_mj.layouts import (
     Layout,
     RandomLayoutSpec,
     check_layout,
+    has_turn_room,
     is_layout_file,
     random_layout,
     resolve_layout_name,
@@ -397,17 +398,21 @@ class PathPlanningEnv(gym.Env):
 
     def _jitter_start(self, layout: Layout) -> Layout:
         """The start pose moved uniformly by up to start_noise_m in x and y and start_noise_yaw in
-        yaw, redrawn until the robot clears every box (the respawn pose of this episode)."""
+        yaw, redrawn until the robot clears every box (the respawn pose of this episode) and, for a
+        `"random"` layout drawn with `turn_room`, until the moved start keeps its turn room."""
         x, y, yaw = layout.start
+        turn_room = self._layout_arg == "random" and self.random_spec.turn_room
         for _ in range(100):
             dx, dy = self.np_random.uniform(-self.start_noise_m, self.start_noise_m, size=2)
             dyaw = self.np_random.uniform(-self.start_noise_yaw, self.start_noise_yaw)
             moved = Layout(layout.boxes, (x + dx, y + dy, yaw + dyaw), layout.goal, layout.name)
             try:
                 check_layout(moved, self.arena_half_m)
-                return moved
             except ValueError:
                 continue
+            if turn_room and not has_turn_room(moved, self.arena_half_m, self.turn_radius_m):
+                continue
+            return moved
         return layout
 
     def step(self, action):

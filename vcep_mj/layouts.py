@@ -447,8 +447,10 @@ class RandomLayoutSpec:
     | `wall_length_m`   | (1.0, 3.0)   | wall length (m), uniform                                         |
     | `blocked_share`   | 0.0          | share of layouts whose straight start-goal line a box crosses    |
     | `random_heading`  | False        | start yaw uniform in [-pi, pi) (else: facing the goal)           |
-    | `min_start_goal_m`| 3.0          | least start-goal distance (m)                                    |
+    | `min_start_goal_m`| 3.0          | least start-goal distance (m), in [0, 6]                         |
     | `turn_room`       | False        | a turning circle fits beside the start (`has_turn_room`)         |
+    | `blocked_by_wall_share` | 0.0    | of the blocked layouts, the share blocked by a wall across the   |
+    |                   |              | line (length `wall_length_m`) instead of a box                   |
 
     Start and goal are uniform over the arena (0.3 m from its walls); boxes and walls keep 0.3 m
     beyond the robot clearance from both, and every layout has a collision-free path.
@@ -462,6 +464,7 @@ class RandomLayoutSpec:
     random_heading: bool = False
     min_start_goal_m: float = 3.0
     turn_room: bool = False
+    blocked_by_wall_share: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("boxes", "walls", "box_half_m", "wall_length_m"):
@@ -472,8 +475,9 @@ class RandomLayoutSpec:
                 )
         if self.box_half_m[0] <= 0 or self.wall_length_m[0] <= 0:
             raise ValueError("random layout box and wall sizes must be > 0")
-        if not 0.0 <= self.blocked_share <= 1.0:
-            raise ValueError(f"random layout blocked_share must be in [0, 1], got {self.blocked_share!r}")
+        for name in ("blocked_share", "blocked_by_wall_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"random layout {name} must be in [0, 1], got {getattr(self, name)!r}")
         if not (math.isfinite(self.min_start_goal_m) and 0 <= self.min_start_goal_m <= 6.0):
             raise ValueError(f"random layout min_start_goal_m must be in [0, 6], got {self.min_start_goal_m!r}")
 
@@ -501,15 +505,23 @@ def segment_blocked(layout: Layout, margin: float = 0.0) -> bool:
 TURN_MARGIN_M = 0.15
 """Room beyond the robot's turning circle that `has_turn_room` asks for: the chassis' half width and
 the sensor mast ahead of the axle (0.1 m) plus `d_min` (0.1 m) of its outward ray, less overlap."""
+TURN_CENTRE_AHEAD_M = 0.075
+"""How far ahead of the start the centre of the robot's first full turn lies: starting from rest, the
+wheels take a few steps to reach their turning speeds, so the circle it really drives is shifted
+forward (measured: the chassis and the `d_min` points of nine rays over +-90 degrees stay within
+0.465 m of this centre while circling from rest, against 0.528 m of the start's side point;
+`test_a_start_with_turn_room_can_circle_without_collision`)."""
 
 
 def has_turn_room(layout: Layout, arena_half_m: float, turn_radius_m: float) -> bool:
     """Whether the robot can circle at its start: the disc of radius `turn_radius_m + TURN_MARGIN_M`
-    around the centre of its left or of its right tightest turn is free of walls and boxes. A robot
+    around the centre of its left or of its right tightest turn (`TURN_CENTRE_AHEAD_M` ahead of the
+    start's side points) is free of walls and boxes. A robot
     that can neither stop nor turn on the spot has no way out of a start without it (facing a wall
     closer than a turning circle); with it, it can circle there and leave at any heading."""
     x, y, yaw = layout.start
     room = turn_radius_m + TURN_MARGIN_M
+    x, y = x + TURN_CENTRE_AHEAD_M * math.cos(yaw), y + TURN_CENTRE_AHEAD_M * math.sin(yaw)
     for side in (1.0, -1.0):
         cx, cy = x - side * turn_radius_m * math.sin(yaw), y + side * turn_radius_m * math.cos(yaw)
         if abs(cx) + room > arena_half_m or abs(cy) + room > arena_half_m:
@@ -541,9 +553,16 @@ def random_layout(
     # Blocked or not is decided once per layout (redrawing it with each try would favour the kind
     # that is rejected less often).
     want_blocked = spec.blocked_share > 0 and rng.random() < spec.blocked_share
+    # Blocked by a wall (not a box) is decided once per layout too, and only drawn where asked for.
+    wall_blocked = want_blocked and spec.blocked_by_wall_share > 0 and rng.random() < spec.blocked_by_wall_share
     for _ in range(max_tries):
-        sx, sy, gx, gy = rng.uniform(-limit, limit, size=4)
-        if math.hypot(gx - sx, gy - sy) < spec.min_start_goal_m:
+        # Start and goal are redrawn until they are far enough apart, outside the count of tries: a
+        # long least distance rejects most pairs, and a pair costs four numbers, not a layout.
+        for _ in range(10_000):
+            sx, sy, gx, gy = rng.uniform(-limit, limit, size=4)
+            if math.hypot(gx - sx, gy - sy) >= spec.min_start_goal_m:
+                break
+        else:
             continue
         boxes = []
         for _ in range(int(rng.integers(spec.boxes[0], spec.boxes[1] + 1))):
@@ -565,7 +584,22 @@ def random_layout(
         else:
             yaw = math.atan2(gy - sy, gx - sx)
         layout = Layout(tuple(boxes), (float(sx), float(sy), yaw), (float(gx), float(gy)), "random")
-        if spec.blocked_share > 0 and want_blocked != segment_blocked(layout):
+        if wall_blocked:
+            # A wall across the line, somewhere in its middle, across its main direction and crossing
+            # it anywhere along its own length (a gap may be left at either end, or none: then the
+            # free-path test below redraws).
+            t = float(rng.uniform(0.35, 0.65))
+            half_length = float(rng.uniform(*spec.wall_length_m)) / 2
+            offset = float(rng.uniform(-half_length, half_length))
+            cx, cy = sx + t * (gx - sx), sy + t * (gy - sy)
+            if abs(gx - sx) >= abs(gy - sy):  # the line runs mostly along x: the wall along y
+                box = Box(float(cx), float(cy + offset), 0.05, half_length)
+            else:
+                box = Box(float(cx + offset), float(cy), half_length, 0.05)
+            if box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear):
+                continue
+            layout = Layout((*boxes, box), layout.start, layout.goal, "random")
+        elif spec.blocked_share > 0 and want_blocked != segment_blocked(layout):
             if not want_blocked:
                 continue
             # Block the line with one more box across it, somewhere in its middle.

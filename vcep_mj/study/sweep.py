@@ -38,12 +38,18 @@ class SweepJob:
     seeds: list[int]
     varied: dict = dataclasses.field(default_factory=dict)  # what differs from the sweep's base
     layouts: str | None = None  # `layouts.layouts_digest` of the evaluation layouts, where files may change
+    validation: dict | None = None
+    """Validation worlds shared by every row: name -> the `random_*` settings of a `"random"` world
+    evaluated under that name instead of (or beside) `eval_layouts`, so that rows that train on
+    different worlds are measured on the same layouts (same seeds: the same draws)."""
 
     def definition(self) -> dict:
-        """What a stored result must have been run with to count as this job (`layouts` only if set)."""
+        """What a stored result must have been run with to count as this job (`layouts` and
+        `validation` only if set)."""
         out = dataclasses.asdict(self)
-        if self.layouts is None:
-            del out["layouts"]
+        for name in ("layouts", "validation"):
+            if out[name] is None:
+                del out[name]
         return out
 
 
@@ -55,7 +61,13 @@ def run_sweep_job(job: dict, out: str) -> dict:
 
     cfgs = [Config.from_dict({**job["overrides"], "seed": s}) for s in job["seeds"]]
     envs = training_envs(cfgs)
-    eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
+    if job.get("validation"):
+        eval_envs = {
+            name: make_env(Config.from_dict({**job["overrides"], **world}), layout="random")
+            for name, world in job["validation"].items()
+        }
+    else:
+        eval_envs = {layout: make_env(cfgs[0], layout=layout) for layout in cfgs[0].eval_layouts}
     agent = DDPG(*env_dims(envs), cfgs)
     curves: list[dict[str, list]] = [{"episode": [], "success": [], "return": []} for _ in cfgs]
     evals: list[list] = [[] for _ in cfgs]
@@ -128,13 +140,15 @@ def run_sweep(jobs: list[SweepJob], out: Path, workers: int = 2, log=print) -> d
     return done
 
 
-def seed_scores(result: dict, layout: str = "default", last: int = 3) -> list[dict]:
+def seed_scores(result: dict, layout: str | list[str] = "default", last: int = 3) -> list[dict]:
     """Per seed: final success (mean of the last `last` evaluations), area under the success curve
-    (mean over all evaluations), the first episode at >= 0.95, and whether it fell below 0.80 after."""
+    (mean over all evaluations), the first episode at >= 0.95, and whether it fell below 0.80 after.
+    Several layouts (validation worlds): an evaluation's success is their mean."""
+    names = [layout] if isinstance(layout, str) else list(layout)
     out = []
     for evals in result["evals"]:
         episodes = [e["episode"] for e in evals]
-        success = [e[layout] for e in evals]
+        success = [float(np.mean([e[n] for n in names])) for e in evals]
         first = next((ep for ep, s in zip(episodes, success, strict=True) if s >= 0.95), None)
         after = [s for ep, s in zip(episodes, success, strict=True) if first is not None and ep > first]
         out.append(
@@ -148,7 +162,7 @@ def seed_scores(result: dict, layout: str = "default", last: int = 3) -> list[di
     return out
 
 
-def summarise(results: dict[str, dict], order: list[str], layout: str = "default") -> list[str]:
+def summarise(results: dict[str, dict], order: list[str], layout: str | list[str] = "default") -> list[str]:
     """A Markdown table: one row per configuration, means over seeds and each seed's final success."""
     lines = [
         "| configuration | overrides | seeds | final success | AUC | first >= 0.95 (episode) | held >= 0.80 after | "
