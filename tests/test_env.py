@@ -176,6 +176,29 @@ def test_measured_speed_and_yaw_rate_match_commands(action, speeds):
     assert env.data.xmat[env.model.body("robot").id][8] > 0.99
 
 
+def test_sensing_in_the_last_substep_only_changes_no_bit_of_the_physics():
+    # The env's step (`_mj.step_sensing_last`) against plain `mj_step(nstep=10)` on a copy: the
+    # same state, contacts and sensor readings after every step of a drive past the boxes.
+    from vcep_mj._mj import mujoco, step_sensing_last
+
+    env = PathPlanningEnv(n_rays=9, ray_angle_deg=90.0)
+    env.reset(seed=0)
+    m, a = env.model, env.data
+    flags = m.opt.disableflags
+    b = mujoco.MjData(m)
+    mujoco.mj_copyData(b, m, a)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        a.ctrl[:] = b.ctrl[:] = rng.uniform(0, 20, size=m.nu)
+        step_sensing_last(m, a, 10)
+        mujoco.mj_step(m, b, nstep=10)
+        for name in ("qpos", "qvel", "act", "sensordata", "qacc_warmstart"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert a.ncon == b.ncon and a.time == b.time
+    assert m.opt.disableflags == flags  # switched back on
+    assert len(set(np.round(a.sensordata, 6))) > 3  # the rays saw something
+
+
 def test_positive_action_turns_left():
     env = PathPlanningEnv()
     _, info = env.reset(options={"layout": EMPTY_CENTRE})

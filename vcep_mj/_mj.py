@@ -1,6 +1,9 @@
 """`import mujoco`, with the offscreen GL backend chosen first. Every vcep-mj module that needs
 MuJoCo imports it from here (`from vcep_mj._mj import mujoco`).
 
+`step_sensing_last` is the env's physics step: `frame_skip` substeps with the sensors computed in
+the last one only.
+
 MuJoCo reads `MUJOCO_GL` once, when it is first imported. Unless the user set it, vcep-mj uses EGL
 (headless machines, CI; Mesa renders in software where there is no GPU), or, without libEGL,
 `disable` (rendering off: `import mujoco` would otherwise fail outright). Nothing happens at
@@ -23,4 +26,23 @@ if "MUJOCO_GL" not in os.environ:
 
 import mujoco  # noqa: E402
 
-__all__ = ["mujoco", "default_gl_backend"]
+_NO_SENSORS = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+
+def step_sensing_last(model: mujoco.MjModel, data: mujoco.MjData, nstep: int) -> None:
+    """`mujoco.mj_step(model, data, nstep)` with the sensor stage switched off in all but the last
+    substep: the state it leaves is the same bit for bit (no sensor feeds back into the dynamics),
+    and so is `data.sensordata`, which is all the env reads and only after the last substep. The
+    rangefinders cast one ray per sensor against every geom in each substep they run, a share of
+    the physics that grows with the number of rays (scripts/bench_env.py)."""
+    if nstep > 1:
+        flags = model.opt.disableflags
+        model.opt.disableflags = flags | _NO_SENSORS
+        try:
+            mujoco.mj_step(model, data, nstep - 1)
+        finally:
+            model.opt.disableflags = flags
+    mujoco.mj_step(model, data)
+
+
+__all__ = ["mujoco", "default_gl_backend", "step_sensing_last"]

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from vcep_mj._mj import mujoco
+from vcep_mj._mj import mujoco, step_sensing_last
 from vcep_mj.layouts import (
     NAMED_LAYOUTS,
     GeodesicField,
@@ -424,7 +424,7 @@ class PathPlanningEnv(gym.Env):
         half = 0.5 * omega * s.track
         s.data.ctrl[s.actuators[0]] = (self.forward_speed - half) / s.wheel_radius
         s.data.ctrl[s.actuators[1]] = (self.forward_speed + half) / s.wheel_radius
-        mujoco.mj_step(s.model, s.data, nstep=self.frame_skip)
+        step_sensing_last(s.model, s.data, self.frame_skip)
 
         ranges = self._read_ranges()
         distance = self._goal_distance()

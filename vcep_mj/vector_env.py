@@ -43,7 +43,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vcep_mj import MAX_EPISODE_STEPS
-from vcep_mj._mj import mujoco
+from vcep_mj._mj import mujoco, step_sensing_last
 from vcep_mj.env import PathPlanningEnv
 from vcep_mj.layouts import interpolate
 from vcep_mj.scene import Scene
@@ -278,7 +278,7 @@ class PathPlanningVectorEnv(VectorEnv):
         for j, v in enumerate(views):
             v.ctrl[act_l] = left[j]
             v.ctrl[act_r] = right[j]
-            mujoco.mj_step(v.model, v.data, nstep=frame_skip)
+            step_sensing_last(v.model, v.data, frame_skip)
             ncon = v.data.ncon
             if ncon:
                 # Python over the few contacts (wheels and caster on the floor, mostly): a few us
