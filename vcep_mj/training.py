@@ -230,14 +230,16 @@ class _EnvSet:
             raise ValueError(f"need one env per agent, got {n} envs for {k} agents")
         self.k = k
 
-    def reset(self, ks: list[int], seeds: list[int], obs: np.ndarray) -> list[tuple[float, float]]:
-        """Reset the envs of agents `ks` with `seeds` into rows of `obs`; their start positions."""
+    def reset(self, ks: list[int], seeds: list[int], obs: np.ndarray) -> tuple[list, list[float]]:
+        """Reset the envs of agents `ks` with `seeds` into rows of `obs`; their start positions and
+        goal distances."""
         if self.vector is None:
-            positions = []
+            positions, distances = [], []
             for k, seed in zip(ks, seeds, strict=True):
                 obs[k], info = self.singles[k].reset(seed=seed)
                 positions.append(info["position"])
-            return positions
+                distances.append(float(info["goal_distance_m"]))
+            return positions, distances
         mask = np.zeros(self.k, dtype=bool)
         mask[ks] = True
         all_seeds: list[int | None] = [None] * self.k
@@ -245,11 +247,16 @@ class _EnvSet:
             all_seeds[k] = seed
         fresh, info = self.vector.reset(seed=all_seeds, options={"reset_mask": mask})
         obs[ks] = fresh[ks]
-        return [tuple(info["position"][k]) for k in ks]
+        return [tuple(info["position"][k]) for k in ks], [float(info["goal_distance_m"][k]) for k in ks]
+
+    def layout(self, k: int) -> tuple[Any, float]:
+        """Env k's current layout and arena half size (m)."""
+        env = self.vector.envs[k] if self.vector is not None else self.singles[k].unwrapped
+        return env.layout, env.arena_half_m
 
     def step(self, active: list[int], actions: np.ndarray):
         """Step the envs of `active`: next obs, rewards, terminated, truncated, positions, collided,
-        success and collision counts, one row (or item) per active agent."""
+        success, collision counts and goal distances, one row (or item) per active agent."""
         if self.vector is not None:
             idx = np.asarray(active)
             next_obs, reward, terminated, truncated, info = self.vector.step_envs(idx, actions)
@@ -262,6 +269,7 @@ class _EnvSet:
                 info["collided"][idx].tolist(),
                 info["is_success"][idx].tolist(),
                 info["collisions"][idx].tolist(),
+                info["goal_distance_m"][idx].tolist(),
             )
         rows = [self.singles[k].step(actions[j]) for j, k in enumerate(active)]
         infos = [r[4] for r in rows]
@@ -274,6 +282,7 @@ class _EnvSet:
             [i["collided"] for i in infos],
             [i["is_success"] for i in infos],
             [i["collisions"] for i in infos],
+            [float(i["goal_distance_m"]) for i in infos],
         )
 
 
@@ -309,7 +318,7 @@ def train_episodes(
         for k in ks:
             agent.begin_episode(episode[k], k)
         seeds = [episode_seed(agent.members[k].cfg.seed, episode[k]) for k in ks]
-        for k, position in zip(ks, env_set.reset(ks, seeds, obs), strict=True):
+        for k, position in zip(ks, env_set.reset(ks, seeds, obs)[0], strict=True):
             tallies[k] = _Tally(position)
 
     start(list(range(agent.k)))
@@ -323,7 +332,7 @@ def train_episodes(
                 f"training diverged in episode {episode[k]} (seed {cfg.seed}): the policy's action is not finite; "
                 f"likely cause: learning rates too high (actor_lr {cfg.actor_lr}, critic_lr {cfg.critic_lr})"
             )
-        next_obs, rewards, terms, truncs, positions, collided, success, collisions = env_set.step(active, actions)
+        next_obs, rewards, terms, truncs, positions, collided, success, collisions, _ = env_set.step(active, actions)
         ended = []
         for j, k in enumerate(active):
             agent.store(k, obs[k], actions[j], rewards[j], next_obs[j], terms[j])
@@ -403,38 +412,35 @@ def _evaluate_together(
     """`evaluate_policies` on one vector env (env i: policy i)."""
     k = net.k
     vec = make_vector_env([replace(cfg, layout=layout) for layout in layouts])
+    env_set = _EnvSet(vec, k)
     obs = np.zeros((k, vec.single_observation_space.shape[0]), dtype=np.float32)
     rows: list[list[EpisodeStats]] = [[] for _ in range(k)]
     tallies: list[_Tally] = [None] * k  # type: ignore[list-item]
     closest, shortest = [math.nan] * k, [math.nan] * k
 
     def start(ks: list[int]) -> None:
-        mask = np.zeros(k, dtype=bool)
-        mask[ks] = True
-        all_seeds: list[int | None] = [None] * k
-        for i in ks:
-            all_seeds[i] = episode_seed(seeds[i], len(rows[i]), stream=1)
-        fresh, info = vec.reset(seed=all_seeds, options={"reset_mask": mask})
-        for i in ks:
-            obs[i] = fresh[i]
-            tallies[i] = _Tally(tuple(info["position"][i]))
-            closest[i] = float(info["goal_distance_m"][i])
-            env = vec.envs[i]
-            shortest[i] = shortest_path_length(env.layout, env.arena_half_m)
+        seeds_now = [episode_seed(seeds[i], len(rows[i]), stream=1) for i in ks]
+        positions, distances = env_set.reset(ks, seeds_now, obs)
+        for i, position, distance in zip(ks, positions, distances, strict=True):
+            tallies[i] = _Tally(position)
+            closest[i] = distance
+            shortest[i] = shortest_path_length(*env_set.layout(i))
 
     start(list(range(k)))
     active = list(range(k))
     while active:
         x = obs if len(active) == k else obs[active]
         actions = net.forward_numpy(x.reshape(len(active), 1, -1), None if len(active) == k else active)[:, 0, :]
-        next_obs, reward, terminated, truncated, info = vec.step_envs(np.asarray(active), actions)
+        next_obs, rewards, terms, truncs, positions, collided, success, collisions, distances = env_set.step(
+            active, actions
+        )
         ended = []
         for j, i in enumerate(active):
-            tallies[i].add(float(reward[j]), tuple(info["position"][i]), bool(info["collided"][i]))
-            closest[i] = min(closest[i], float(info["goal_distance_m"][i]))
+            tallies[i].add(rewards[j], positions[j], collided[j])
+            closest[i] = min(closest[i], distances[j])
             obs[i] = next_obs[j]
-            if terminated[j] or truncated[j]:
-                stats = tallies[i].stats(info["is_success"][i], info["collisions"][i], 0, shortest[i])
+            if terms[j] or truncs[j]:
+                stats = tallies[i].stats(success[j], collisions[j], 0, shortest[i])
                 stats.closest_m = closest[i]
                 rows[i].append(stats)
                 ended.append(i)
