@@ -6,6 +6,7 @@
     python scripts/check_layouts.py --write docs/HELDOUT.md
     python scripts/check_layouts.py --random 40          # and 40 draws of the `tuned` training world
     python scripts/check_layouts.py --paths 400          # path lengths only: the suite against 400 draws
+    python scripts/check_layouts.py --paths 400 --random-min-start-goal-m 4   # ...of another training world
 
 A layout the search cannot solve from its start caps every policy's success there at 0, and a
 share of jittered starts it cannot solve caps it at that share: a benchmark should not ask for it.
@@ -14,12 +15,14 @@ The sensors matter because any ray closer than `d_min` is a collision: the paper
 
 `--paths N` skips the search and compares how far each held-out layout makes the robot go with N
 draws of the training world: the grid's shortest collision-free path (`layouts.shortest_path_length`)
-and the detour ratio, that path over the straight start-goal distance.
+and the detour ratio, that path over the straight start-goal distance. The training world is the
+`tuned` preset's; the `--random-*` flags (the `Config` fields of the random world) change it.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import platform
@@ -29,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vcep_mj.cli import ArgumentParser
+from vcep_mj.cli import ArgumentParser, UsageError, add_config_flags, config_from_args, given_flags
 from vcep_mj.config import Config, build_config
 from vcep_mj.env import PathPlanningEnv
 from vcep_mj.fileio import atomic_write_text
@@ -52,9 +55,10 @@ def check(layout: str, sensors: dict, starts: int) -> dict:
     }
 
 
-def training_world(n: int) -> list:
-    """n draws of the `tuned` preset's training world, as an env draws them (seed stream 0 here)."""
-    rng, spec = np.random.default_rng(0), build_config("tuned").random_spec()
+def training_world(n: int, cfg: Config | None = None) -> list:
+    """n draws of the training world of `cfg` (default: the `tuned` preset), as an env draws them
+    (seed stream 0 here)."""
+    rng, spec = np.random.default_rng(0), (cfg or build_config("tuned")).random_spec()
     turn = PathPlanningEnv().turn_radius_m
     return [random_layout(rng, 2.5, spec, turn_radius_m=turn) for _ in range(n)]
 
@@ -65,9 +69,9 @@ def _path(layout) -> tuple[float, float]:
     return length, length / math.dist(layout.start[:2], layout.goal)
 
 
-def paths(layouts: list[str], draws: int) -> int:
+def paths(layouts: list[str], draws: int, cfg: Config) -> int:
     """How long the held-out paths are beside the training world's (`--paths`)."""
-    world = np.array([_path(layout) for layout in training_world(draws)])
+    world = np.array([_path(layout) for layout in training_world(draws, cfg)])
     world = world[np.isfinite(world[:, 0])]
     print("| layout | shortest path (m) | detour ratio | longer than this share of the training world's paths |")
     print("|---|---|---|---|")
@@ -77,7 +81,7 @@ def paths(layouts: list[str], draws: int) -> int:
         print(f"| {layout_label(name)} | {length:.2f} | {ratio:.2f} | {np.mean(world[:, 0] < length):.2f} |")
     q = np.percentile(world, [50, 90, 100], axis=0)
     print(
-        f"Training world (`tuned`, `random`, {len(world)} draws with a path): shortest path median {q[0, 0]:.2f} m, "
+        f"Training world (`random`, {len(world)} draws with a path): shortest path median {q[0, 0]:.2f} m, "
         f"90th percentile {q[1, 0]:.2f} m, longest {q[2, 0]:.2f} m; detour ratio median {q[0, 1]:.2f}, 90th "
         f"percentile {q[1, 1]:.2f}; {np.mean(world[:, 1] > 1.5):.1%} of draws above 1.5."
     )
@@ -96,9 +100,17 @@ def main() -> int:
     p.add_argument(
         "--paths", type=int, default=0, help="only path lengths: the layouts against this many training-world draws"
     )
+    world_fields = tuple(f.name for f in dataclasses.fields(Config) if not f.name.startswith("random_"))
+    add_config_flags(p, skip=world_fields)
     args = p.parse_args()
+    try:
+        world = config_from_args(args, build_config("tuned"))
+    except UsageError as err:
+        p.error(str(err))
+    if given_flags(args):
+        print(f"Training world: `tuned` with {', '.join(f'{k}={getattr(world, k)}' for k in given_flags(args))}")
     if args.paths:
-        return paths(args.layouts, args.paths)
+        return paths(args.layouts, args.paths, world)
     if args.starts < 0:
         p.error(f"--starts must be >= 0, got {args.starts}")
     for name in args.layouts:
@@ -125,7 +137,7 @@ def main() -> int:
         print(lines[-1], flush=True)
     summary = f"Unsolvable from their start: {', '.join(unsolvable) if unsolvable else 'none'}."
     if args.random:
-        draws = training_world(args.random)
+        draws = training_world(args.random, world)
         solved = sum(plan_layout(layout, **SENSOR_SETS["v1"]).found for layout in draws)
         summary += f" Training world (`tuned`, `random`): {solved} of {args.random} draws solvable from their start."
     minutes = (time.perf_counter() - t0) / 60

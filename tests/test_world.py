@@ -347,3 +347,25 @@ def test_a_stored_sweep_job_stays_valid_when_config_gains_a_field(tmp_path):
     assert set(finished_jobs([job], tmp_path)) == {"row"}  # the field it lacks is at its default
     other = SweepJob("row", {**full, "policy_average_tau": 0.01}, [0])
     assert finished_jobs([other], tmp_path) == {}  # a setting that differs does not match
+
+
+def test_check_layouts_compares_paths_with_a_world_of_the_users_choosing(monkeypatch, capsys):
+    script = _script("check_layouts")
+
+    def run(*argv: str) -> str:
+        monkeypatch.setattr(sys, "argv", ["check_layouts.py", *argv])
+        assert script.main() == 0
+        return capsys.readouterr().out
+
+    near = run("--paths", "30", "--layouts", "default")
+    far = run("--paths", "30", "--layouts", "default", "--random-min-start-goal-m", "5")
+    assert "Training world: `tuned` with random_min_start_goal_m=5.0" in far
+
+    def median(out: str) -> float:
+        return float(re.search(r"shortest path median ([0-9.]+) m", out).group(1))
+
+    assert median(far) > median(near) + 1.0  # straight lines of 5 m and more, against 3 m and more
+    monkeypatch.setattr(sys, "argv", ["check_layouts.py", "--paths", "5", "--random-min-start-goal-m", "7"])
+    with pytest.raises(SystemExit):
+        script.main()
+    assert "random_min_start_goal_m must be in [0, 6], got 7.0" in capsys.readouterr().err
