@@ -8,7 +8,9 @@ same model, same states), timed by wrapping `mj_step`. Their ratio is the env's 
 vector env (`gymnasium.make_vec`) at each K: its env steps/s (summed over the K envs) beside K
 single envs made by `gymnasium.make` stepped in a Python loop, and beside its own raw physics
 (timed the same way). Also a free-running `mj_step` loop on the same model for reference, and
-rendered frames/s at 320x240 and 640x480 (MUJOCO_GL, default egl).
+rendered frames/s at 320x240 and 640x480 (MUJOCO_GL, default egl). And the physics step itself:
+`_mj.step_sensing_last` (the env's: sensors in the last of the 10 substeps only) against plain
+`mj_step(nstep=10)`, the paper's 3 rays and PathPlanning-v1's 9, on the same driven states.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import time
 
 import numpy as np
 
-from vcep_mj._mj import mujoco
+from vcep_mj._mj import mujoco, step_sensing_last
 from vcep_mj.env import PathPlanningEnv
 
 
@@ -118,6 +120,25 @@ def bench_raw(steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def bench_sensing(n_rays: int, spread_deg: float, steps: int) -> tuple[float, float]:
+    """(plain mj_step x10, step_sensing_last) in microseconds per env step, over the same `steps`
+    states of a drive with random wheel speeds (each timed from a copy of the same start)."""
+    env = PathPlanningEnv(layout="default", n_rays=n_rays, ray_angle_deg=spread_deg)
+    env.reset(seed=0)
+    m = env.model
+    ctrl = np.random.default_rng(0).uniform(4, 16, size=(steps, m.nu))
+    times = []
+    for step in (lambda d: mujoco.mj_step(m, d, nstep=10), lambda d: step_sensing_last(m, d, 10)):
+        d = mujoco.MjData(m)
+        mujoco.mj_copyData(d, m, env.data)
+        t0 = time.perf_counter()
+        for c in ctrl:
+            d.ctrl[:] = c
+            step(d)
+        times.append((time.perf_counter() - t0) / steps * 1e6)
+    return times[0], times[1]
+
+
 def bench_render(width: int, height: int, frames: int) -> float:
     env = PathPlanningEnv(render_mode="rgb_array", width=width, height=height)
     env.reset(seed=0)
@@ -147,6 +168,11 @@ def main() -> None:
     print(f"its physics alone (mj_step x10)/s: {phys_sps:8.0f}")
     print(f"env cost / its raw physics:        {phys_sps / env_sps:8.2f} x")
     print(f"free-running mj_step x10 per s:    {free_sps:8.0f}   (reference: robot pushing into a wall)")
+    print("physics step, us per env step (best of the repeats): mj_step(nstep=10) vs sensors in the last substep only")
+    for rays, spread in ((3, 45.0), (9, 90.0)):
+        runs_s = [bench_sensing(rays, spread, args.steps // 4) for _ in range(args.repeats)]
+        plain, last = min(r[0] for r in runs_s), min(r[1] for r in runs_s)
+        print(f"  {rays} rays: {plain:6.1f} vs {last:6.1f}   ({plain / last:.2f}x faster)")
     print("vector env (make_vec), env steps/s summed over K envs; best of the repeats:")
     print("    K   vector   K singles   its physics   vector/singles   vector cost / its physics")
     for k in args.vector_sizes:
