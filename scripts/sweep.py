@@ -141,6 +141,11 @@ WORLD = {
     "far4": FAR,
     "wall_across": WALL_ACROSS,
     "far4_wall_across": {**FAR, **WALL_ACROSS},
+    # Added after the four rows above had run (same rule, written before these ran): the progress
+    # reward measured along the shortest path, so that the detour around a wall pays instead of
+    # costing, alone and with the walls across the line that ask for such detours.
+    "geodesic": {"progress_metric": "geodesic"},
+    "geodesic_wall_across": {"progress_metric": "geodesic", **WALL_ACROSS},
 }
 
 
