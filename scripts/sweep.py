@@ -146,6 +146,11 @@ WORLD = {
     # costing, alone and with the walls across the line that ask for such detours.
     "geodesic": {"progress_metric": "geodesic"},
     "geodesic_wall_across": {"progress_metric": "geodesic", **WALL_ACROSS},
+    # Added after those (same rule, written before these ran): a slower average of the actor acting
+    # in the evaluations (training is the `tuned` row's, step for step: only what acts differs). On
+    # `default` 1e-4 held 5 of 5 seeds at an AUC of 0.979 against 0.001's 0.985 (sweep `averaging`).
+    "average3e-4": {"policy_average_tau": 3e-4},
+    "average1e-4": {"policy_average_tau": 1e-4},
 }
 
 
