@@ -369,3 +369,32 @@ def test_check_layouts_compares_paths_with_a_world_of_the_users_choosing(monkeyp
     with pytest.raises(SystemExit):
         script.main()
     assert "random_min_start_goal_m must be in [0, 6], got 7.0" in capsys.readouterr().err
+
+
+def test_sweep_rows_on_different_worlds_are_validated_on_the_same_ones(tmp_path):
+    from vcep_mj.study.sweep import SweepJob, run_sweep_job, seed_scores
+
+    common = {"layout": "random", "episodes": 2, "max_episode_steps": 20, "learning_starts": 10}
+    common |= {"eval_every": 1, "eval_episodes": 2, "eval_layouts": ["random"], "video": False}
+    worlds = {"near": {"random_min_start_goal_m": 0.0}, "far": {"random_min_start_goal_m": 5.0}}
+    (tmp_path / "jobs").mkdir()
+    results = [
+        run_sweep_job(SweepJob(name, {**common, **row}, [0], row, validation=worlds).definition(), str(tmp_path))
+        for name, row in (("short", {"random_min_start_goal_m": 0.0}), ("long", {"random_min_start_goal_m": 4.0}))
+    ]
+    for result in results:
+        assert [sorted(e) for e in result["evals"][0]] == [["episode", "far", "near"]] * 2
+        mean = seed_scores(result, ["near", "far"])[0]["final"]
+        e = result["evals"][0]
+        assert mean == pytest.approx(np.mean([np.mean([x["near"], x["far"]]) for x in e]))
+    # the validation world is the job's, whatever the row trains on: the same draws for both rows
+    from vcep_mj.config import Config
+    from vcep_mj.training import make_env
+
+    layouts = []
+    for row in ({"random_min_start_goal_m": 0.0}, {"random_min_start_goal_m": 4.0}):
+        env = make_env(Config.from_dict({**common, **row, **worlds["far"]}), layout="random")
+        env.reset(seed=7)
+        layouts.append(env.unwrapped.layout)
+    assert layouts[0] == layouts[1] and math.dist(layouts[0].start[:2], layouts[0].goal) >= 5.0
+    assert "validation" not in SweepJob("row", common, [0]).definition()  # stored jobs without it stay valid

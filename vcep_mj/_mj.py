@@ -33,8 +33,8 @@ def step_sensing_last(model: mujoco.MjModel, data: mujoco.MjData, nstep: int) ->
     """`mujoco.mj_step(model, data, nstep)` with the sensor stage switched off in all but the last
     substep: the state it leaves is the same bit for bit (no sensor feeds back into the dynamics),
     and so is `data.sensordata`, which is all the env reads and only after the last substep. The
-    rangefinders cast one ray per sensor against every geom in each substep they run, a share of
-    the physics that grows with the number of rays (scripts/bench_env.py)."""
+    rangefinders cast one ray per sensor against every geom in each substep they run: a small share
+    of this scene's physics (`scripts/bench_env.py`: this step is 2% faster at 3 rays, 4% at 9)."""
     if nstep > 1:
         flags = model.opt.disableflags
         model.opt.disableflags = flags | _NO_SENSORS
