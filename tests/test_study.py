@@ -41,6 +41,24 @@ def test_group_jobs_groups_jobs_of_the_same_episodes_whatever_their_variant():
     assert sorted(j.job_id for g in groups for j in g) == sorted(j.job_id for j in jobs)
 
 
+def test_chains_are_spread_over_the_workers_and_branches_keep_their_groups():
+    from vcep_mj.study.backends import plan_groups
+
+    jobs = plan(["nature", "other", "vcep"], list(range(5)), [500, 1000, 2000], {}, Path("s"))
+    groups = plan_groups(jobs, 10, workers=2)
+    chains = [g for g in groups if g[0].start_checkpoint is None]
+    # 10 chains (nature and vcep of 5 seeds) would be one group of 10: two of 5 use both workers
+    assert sorted(len(g) for g in chains) == [5, 5]
+    assert sorted(len(g) for g in groups if g not in chains) == [5, 5, 5]  # a budget's 5 branches each
+    assert sorted(j.job_id for g in groups for j in g) == sorted(j.job_id for j in jobs)
+    # enough chains for every worker already (the paper study's 10 seeds): the groups of group_jobs
+    ten = plan(["nature", "other", "vcep"], list(range(10)), [500, 1000], {}, Path("s"))
+    assert plan_groups(ten, 10, workers=2) == group_jobs(
+        [j for j in ten if j.start_checkpoint is None], 10
+    ) + group_jobs([j for j in ten if j.start_checkpoint is not None], 10)
+    assert sorted(len(g) for g in plan_groups(jobs, 10, workers=1)) == [5, 5, 5, 10]
+
+
 def test_a_group_of_mixed_variants_equals_each_job_alone(tmp_path):
     jobs = plan(["nature", "vcep"], [0, 1], [5], {**TINY, "buffer_c0": 60}, tmp_path)
     results, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None, group_size=4)
@@ -58,7 +76,8 @@ def test_other_branched_from_nature_equals_other_from_scratch(tmp_path):
         stale = checkpoint_path(tmp_path, "nature", seed, 3)
         stale.parent.mkdir(parents=True, exist_ok=True)
         stale.write_bytes(b"an older checkpoint")
-    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=2), log=lambda *_: None, group_size=2)
+    # one worker: with two, `plan_groups` would give each chain a worker of its own
+    results, errors = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None, group_size=2)
     assert not errors and results["nature_seed0"]["group"] == ["nature_seed0", "nature_seed1"]
     branched = assemble(results, ["other"], [0, 1], [6])["other/6"]
     for i, seed in enumerate((0, 1)):

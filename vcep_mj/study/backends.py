@@ -191,8 +191,23 @@ def _run_study(study_dir, jobs, backend, log, group_size):
             log(f"FAILED {job_id}: {error}")
 
     if todo:
-        backend.run(group_jobs(todo, group_size), Path(study_dir), on_done)
+        backend.run(plan_groups(todo, group_size, getattr(backend, "workers", 1)), Path(study_dir), on_done)
     return results, errors
+
+
+def plan_groups(jobs: list[Job], group_size: int, workers: int) -> list[list[Job]]:
+    """`plan.group_jobs`, with the jobs that can start at once (the chains: no start checkpoint)
+    spread over at least `workers` groups where groups of `group_size` would leave workers idle:
+    5 seeds of nature and vcep chains make one group of 10 at the default size, which trains on one
+    core while the branches wait for it; two groups of 5 use both. The branches keep `group_size`
+    (they start as their chains finish). Grouping changes no job's numbers (lockstep agents compute
+    what they would alone: tests/test_training.py)."""
+    starters = [j for j in jobs if j.start_checkpoint is None]
+    later = [j for j in jobs if j.start_checkpoint is not None]
+    size = group_size
+    if starters and len(group_jobs(starters, group_size)) < workers:
+        size = min(group_size, max(1, -(-len(starters) // workers)))  # ceil(len / workers)
+    return group_jobs(starters, size) + group_jobs(later, group_size)
 
 
 def _redo_lost_checkpoints(jobs: list[Job], results: dict[str, dict], log: Callable[[str], None]) -> None:
