@@ -139,7 +139,8 @@ def main() -> int:
     if args.random:
         draws = training_world(args.random, world)
         solved = sum(plan_layout(layout, **SENSOR_SETS["v1"]).found for layout in draws)
-        summary += f" Training world (`tuned`, `random`): {solved} of {args.random} draws solvable from their start."
+        which = "`tuned`" if not given_flags(args) else "`tuned` with the `--random-*` flags above"
+        summary += f" Training world ({which}, `random`): {solved} of {args.random} draws solvable from their start."
     minutes = (time.perf_counter() - t0) / 60
     print(summary)
     if args.write:
