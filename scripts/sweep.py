@@ -7,6 +7,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep averaging      # a Polyak-averaged policy (5 seeds), into studies/sweep_averaging
     python scripts/sweep.py --sweep generalise5    # reward and memory on `random` (5 seeds), studies/sweep_generalise5
     python scripts/sweep.py --sweep world          # the random world itself (5 seeds), into studies/sweep_world
+    python scripts/sweep.py --sweep guidance       # the known map's path bearing (5 seeds), studies/sweep_guidance
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -153,6 +154,19 @@ WORLD = {
     "average1e-4": {"policy_average_tau": 1e-4},
 }
 
+# guidance (session 9): every reactive row above plateaus at ~0.89 validation, and the held-out layouts
+# it fails need the robot to leave the goal's direction for metres (a wall that meets the arena's side,
+# docs/FAILURES.md), which a memoryless policy cannot keep up. Here the policy is told the bearing of
+# the known map's shortest path (`path_guidance`, PathPlanning-v2: the global plan a local controller
+# gets), alone and with the progress reward measured along that path. Rule (written before it ran):
+# `world`'s, on the same two validation worlds: a row joins the preset if its final validation success
+# beats `tuned`'s (rerun here, same code) by at least 0.05 without a lower AUC; of several, the highest final.
+GUIDANCE = {
+    "tuned": {},
+    "guided": {"path_guidance": True},
+    "guided_geodesic": {"path_guidance": True, "progress_metric": "geodesic"},
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -185,6 +199,9 @@ SWEEPS = {
     ),
     "world": Sweep(
         WORLD_BASE, WORLD, 2000, 20, Path("studies/sweep_world"), "random", "random", 250, 5, WORLD_VALIDATION
+    ),
+    "guidance": Sweep(
+        WORLD_BASE, GUIDANCE, 2000, 20, Path("studies/sweep_guidance"), "random", "random", 250, 5, WORLD_VALIDATION
     ),
 }
 

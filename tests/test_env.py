@@ -143,6 +143,43 @@ def test_v1_is_registered_with_more_rays_and_the_previous_action():
     assert gym.make(vcep_mj.ENV_ID).observation_space.shape == (6,)  # v0 stays the paper's
 
 
+def test_v2_adds_the_path_bearing_which_is_the_goal_bearing_in_the_open():
+    env = gym.make(vcep_mj.ENV_V2_ID)
+    assert env.observation_space.shape == (15,)
+    assert env.unwrapped.path_guidance and env.unwrapped.n_rays == 9
+    check_env(env.unwrapped)
+    # No box: the shortest path is the straight line, so both bearings agree, to within what an
+    # 8-connected grid's path lengths allow (their gradient takes one direction per 45-degree
+    # sector: 22.5 degrees off at most), from anywhere, also with the goal behind the robot.
+    errors = []
+    for start in ((0.0, 0.0, 0.0), (-2.0, 1.0, 2.5), (1.5, -2.0, -1.0), (2.0, 0.5, 3.0), (-2.0, -2.0, 0.8)):
+        obs, _ = env.reset(options={"layout": {**EMPTY_CENTRE, "start": list(start)}})
+        goal = math.atan2(obs[10], obs[11])
+        path = math.atan2(obs[13], obs[14])
+        errors.append(abs(math.remainder(path - goal, 2 * math.pi)))
+        assert errors[-1] < math.radians(22.5 + 1.0), start
+        assert obs[13] ** 2 + obs[14] ** 2 == pytest.approx(1.0, abs=1e-6)
+    assert min(errors) < math.radians(2)  # on a grid diagonal or axis it is exact
+
+
+def test_the_path_bearing_points_at_the_gap_of_a_wall_across_the_way():
+    # heldout_long_wall: the goal is straight ahead beyond a wall that meets the arena's left
+    # side; the only way round is its right end, 4 m away. The path bearing turns right (more than
+    # 45 degrees) where the goal's bearing says straight on; driving along it reaches the goal.
+    env = PathPlanningEnv(layout="heldout_long_wall", max_yaw_rate=1.5, **vcep_mj.V2_OBSERVATION)
+    obs, _ = env.reset(seed=0)
+    assert abs(math.atan2(obs[10], obs[11])) < math.radians(5)
+    assert math.atan2(obs[13], obs[14]) < -math.radians(45)
+    for _ in range(300):
+        action = np.clip(2.0 * math.atan2(obs[13], obs[14]), -1.0, 1.0)
+        obs, _, terminated, _, info = env.step(np.array([action]))
+        if terminated:
+            break
+    assert info["is_success"] and info["collisions"] == 0
+    with pytest.raises(ValueError, match="path_guidance must be True or False, got 'yes'"):
+        PathPlanningEnv(path_guidance="yes")
+
+
 def test_the_scripted_rules_refuse_another_observation():
     with pytest.raises(ValueError, match=r"paper's observation of shape \(6,\).*got shape \(13,\)"):
         ScriptedPolicy()(np.zeros(13, np.float32))

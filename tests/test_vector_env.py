@@ -34,8 +34,9 @@ def _steer(rng: np.random.Generator, n: int, obs: np.ndarray | None = None, n_ra
         {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
         {"progress_metric": "geodesic"},
         {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "history": 3},
+        {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "path_guidance": True, "history": 2},
     ],
-    ids=["respawn", "terminate", "v1-sensors", "geodesic", "history"],
+    ids=["respawn", "terminate", "v1-sensors", "geodesic", "history", "v2-path-guidance"],
 )
 def test_each_env_computes_what_a_single_env_computes(kwargs):
     n, limit = 4, 60

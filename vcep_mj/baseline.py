@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-SENSORS = {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False, "history": 1}
+SENSORS = {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False, "path_guidance": False, "history": 1}
 """The env arguments of the observation the rules read (the paper's: `PathPlanning-v0`); compare a
 learned policy with other sensors against the rules on the same layouts and seeds with these."""
 

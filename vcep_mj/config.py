@@ -89,6 +89,9 @@ class Config:
     """Angle of the outermost rays from the heading, degrees in (0, 90] (the paper: 45)."""
     previous_action: bool = False
     """Append the previous action to the observation (the paper: no)."""
+    path_guidance: bool = False
+    """Append the bearing of the shortest path around the boxes (the known map's global plan; the
+    paper: no): `PathPlanningEnv`'s `path_guidance`."""
     history: int = 1
     """Observations the policy sees at once: the last N env observations, newest first (1: the last only,
     as in the paper; a short memory for walls that are out of sight once passed)."""
@@ -241,8 +244,9 @@ class Config:
         _integer(self, "history", 1, MAX_HISTORY)
         if self.progress_metric not in PROGRESS_METRICS:
             raise ValueError(f"progress_metric must be one of {list(PROGRESS_METRICS)}, got {self.progress_metric!r}")
-        if not isinstance(self.previous_action, bool):
-            raise ValueError(f"previous_action must be true or false, got {self.previous_action!r}")
+        for name in ("previous_action", "path_guidance"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _real(self, "target_noise", 0.0, math.inf, open_low=False)
         _real(self, "target_noise_clip", 0.0, math.inf)
         _real(self, "policy_average_tau", 0.0, 1.0, open_low=False)

@@ -18,6 +18,7 @@ from vcep_mj.layouts import (
     Layout,
     RandomLayoutSpec,
     check_layout,
+    descent_bearing,
     has_turn_room,
     is_layout_file,
     random_layout,
@@ -118,10 +119,16 @@ class PathPlanningEnv(gym.Env):
     | 4     | sin of goal bearing in the robot frame     | -1  | 1   | (bearing > 0: goal on the left)|
     | 5     | cos of goal bearing in the robot frame     | -1  | 1   |                               |
     | 6     | the previous action (`previous_action=True`)| -1 | 1   | as the action; 0 after reset  |
+    | last 2| sin, cos of the path bearing (`path_guidance=True`) | -1 | 1 | robot frame, as 4 and 5 |
 
     With `n_rays` = n other than 3, indices 0 .. n-1 are the n ranges from left to right, evenly
     spread from `+ray_angle_deg` to `-ray_angle_deg` (one ray: straight ahead), and the goal
-    distance, sin and cos follow at n, n+1, n+2 (the previous action at n+3). Ranges are measured
+    distance, sin and cos follow at n, n+1, n+2 (the previous action at n+3). With
+    `path_guidance`, the last two values are the bearing of the shortest path around the boxes
+    (the direction in which the layout's `GeodesicField` falls fastest at the robot,
+    `layouts.descent_bearing`; the goal's own bearing where the field is flat, at the goal): the
+    map-aware direction that a global planner on the known map hands a local controller, so that
+    the policy needs no memory to leave a dead end (`PathPlanning-v2`). Ranges are measured
     from the sensor mast at the front of the chassis, at 0.1 m height. With `history` = H > 1 the
     observation is the last H such frames (`frame_size` values each), newest first: `(H *
     frame_size,)`; after a reset every slot holds the first frame.
@@ -172,6 +179,7 @@ class PathPlanningEnv(gym.Env):
     | `ray_angle_deg` | 45          | angle of the outermost rays from the heading, in (0, 90]       |
     | `n_rays`        | 3           | rangefinder rays, 1 to 64 (3: the paper's left, front, right)  |
     | `previous_action` | False     | append the previous action to the observation                  |
+    | `path_guidance` | False       | append the bearing of the shortest path around the boxes       |
     | `history`       | 1           | observations stacked, newest first, 1 to 16 (1: the last only)  |
     | `goal_radius`   | the scene's | success radius (m), > 0; default: the `goal` site's radius (0.25) |
     | `frame_skip`    | 10          | physics steps per action (timestep 0.01 s: control at 10 Hz)   |
@@ -190,6 +198,9 @@ class PathPlanningEnv(gym.Env):
     (by the robot's clearance), and joined by a collision-free path; else `ValueError`.
 
     ## Version History
+    - v2: v1 and the bearing of the shortest path around the boxes (`path_guidance`, `(15,)`): the
+      policy is told which way the known map's shortest path leaves, and steers and avoids on its
+      own sensors (docs/LEARNING.md has the ablation). Physics, reward and ends as in v0.
     - v1: 9 rays evenly over +-90 degrees and the previous action in the observation (`(13,)`):
       the best of the sensors tried in the ablation of docs/LEARNING.md (success on fresh layouts of
       the training world 0.65, against 0.43 with v0's three rays). Physics, reward and ends as in
@@ -210,6 +221,7 @@ class PathPlanningEnv(gym.Env):
         ray_angle_deg: float = 45.0,
         n_rays: int = 3,
         previous_action: bool = False,
+        path_guidance: bool = False,
         history: int = 1,
         goal_radius: float | None = None,
         frame_skip: int = 10,
@@ -262,7 +274,7 @@ class PathPlanningEnv(gym.Env):
         self.start_noise_yaw = math.radians(start_noise_yaw_deg)
         self.weights = reward or RewardWeights()
         self.progress_metric = progress_metric
-        self._field: GeodesicField | None = None  # the potential of the geodesic progress, per layout
+        self._field: GeodesicField | None = None  # geodesic progress or path guidance: per layout
         if isinstance(random_spec, dict):
             random_spec = RandomLayoutSpec(
                 **{k: tuple(v) if isinstance(v, list) else v for k, v in random_spec.items()}
@@ -274,6 +286,9 @@ class PathPlanningEnv(gym.Env):
         if not isinstance(previous_action, (bool, np.bool_)):
             raise ValueError(f"previous_action must be True or False, got {previous_action!r}")
         self.previous_action = bool(previous_action)
+        if not isinstance(path_guidance, (bool, np.bool_)):
+            raise ValueError(f"path_guidance must be True or False, got {path_guidance!r}")
+        self.path_guidance = bool(path_guidance)
         if isinstance(history, bool) or not isinstance(history, (int, np.integer)) or not 1 <= history <= MAX_HISTORY:
             raise ValueError(f"history must be an integer in [1, {MAX_HISTORY}], got {history!r}")
         self.history = int(history)
@@ -309,7 +324,10 @@ class PathPlanningEnv(gym.Env):
         self._set_layout(first)  # type: ignore[arg-type]
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        low = np.array([0.0] * self.n_rays + [0, -1, -1] + [-1] * self.previous_action, dtype=np.float32)
+        low = np.array(
+            [0.0] * self.n_rays + [0, -1, -1] + [-1] * self.previous_action + [-1, -1] * self.path_guidance,
+            dtype=np.float32,
+        )
         self.frame_size = len(low)  # one observation; `history` of them are stacked
         low = np.tile(low, self.history)
         self.observation_space = spaces.Box(low, np.ones(low.shape, dtype=np.float32), dtype=np.float32)
@@ -351,7 +369,7 @@ class PathPlanningEnv(gym.Env):
             if self._renderer is not None:  # a renderer is bound to its model
                 self._renderer.close()
                 self._renderer = None
-        if self.progress_metric == "geodesic" and (
+        if (self.progress_metric == "geodesic" or self.path_guidance) and (
             self._field is None or (layout.boxes, layout.goal) != (self.layout.boxes, self.layout.goal)
         ):
             self._field = GeodesicField.of(layout, self.arena_half_m)
@@ -531,8 +549,9 @@ class PathPlanningEnv(gym.Env):
     def _potential(self, distance: float) -> float:
         """What the progress term measures (m): the goal `distance`, or the path length around the
         boxes (`progress_metric="geodesic"`)."""
-        if self._field is None:
+        if self.progress_metric != "geodesic":
             return distance
+        assert self._field is not None
         assert self.scene is not None
         return float(self._field.at(self.scene.data.xpos[self.scene.robot_body][None, :2])[0])
 
@@ -559,6 +578,12 @@ class PathPlanningEnv(gym.Env):
         obs[n + 2] = cos_b
         if self.previous_action:
             obs[n + 3] = self._prev_action
+        if self.path_guidance:
+            assert self._field is not None
+            f = self._field
+            axes = np.array([[rot[0, 0], rot[1, 0], rot[0, 1], rot[1, 1]]])
+            sin_p, cos_p, ok = descent_bearing(f.values[None], f.origin_m, f.res_m, p[None, :2], axes)
+            obs[-2:] = (sin_p[0], cos_p[0]) if ok[0] else (sin_b, cos_b)
         return obs, ranges, distance
 
     def _info(self, ranges: np.ndarray, distance: float, collided: bool) -> dict[str, Any]:

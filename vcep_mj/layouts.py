@@ -408,6 +408,32 @@ def interpolate(values: np.ndarray, origin_m: float, res_m: float, xy: np.ndarra
     return (1 - s) * (1 - t) * v00 + s * (1 - t) * v10 + (1 - s) * t * v01 + s * t * v11
 
 
+def descent_bearing(
+    values: np.ndarray, origin_m: float, res_m: float, pos: np.ndarray, axes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The direction in which fields `values` `(K, n, n)` fall fastest at points `pos` `(K, 2)`
+    (m), in the robot frames `axes` `(K, 4)` (the body's x and y axes as `rot[0,0], rot[1,0],
+    rot[0,1], rot[1,1]`): `(sin, cos, ok)` of that bearing, each `(K,)`, positive sin on the left.
+
+    The gradient is the central difference of `interpolate` one grid cell to each side; `ok` is
+    False where it vanishes (at the goal's cell, or on a ridge where two ways are equally short),
+    and there the bearing is `(0, 1)` (straight ahead): the env falls back to the goal's own
+    bearing. On a `GeodesicField` (8-connected grid path lengths, whose gradient takes one direction
+    per 45-degree sector of the open floor) the bearing is within 22.5 degrees of the true shortest
+    path's, exact along the grid's axes and diagonals: the first step of the shortest path around
+    the boxes, what a global planner on the known map hands a local controller (the env's
+    `path_guidance`). Elementwise NumPy, so one env alone and in a batch get the same bits."""
+    offsets = np.array([[res_m, 0.0], [-res_m, 0.0], [0.0, res_m], [0.0, -res_m]])
+    f = interpolate(values, origin_m, res_m, pos[:, None, :] + offsets[None])
+    gx, gy = f[:, 1] - f[:, 0], f[:, 3] - f[:, 2]  # the descent direction, times 2 res_m
+    fx = axes[:, 0] * gx + axes[:, 1] * gy
+    fy = axes[:, 2] * gx + axes[:, 3] * gy
+    norm = np.sqrt(fx * fx + fy * fy)
+    ok = norm > 1e-9
+    safe = np.where(ok, norm, 1.0)
+    return np.where(ok, fy / safe, 0.0), np.where(ok, fx / safe, 1.0), ok
+
+
 def has_free_path(
     layout: Layout, arena_half_m: float, clearance_m: float = ROBOT_CLEARANCE_M, res_m: float = GRID_RESOLUTION_M
 ) -> bool:

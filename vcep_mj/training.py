@@ -45,6 +45,7 @@ def env_args(cfg: Config) -> dict[str, Any]:
         "n_rays": cfg.n_rays,
         "ray_angle_deg": cfg.ray_angle_deg,
         "previous_action": cfg.previous_action,
+        "path_guidance": cfg.path_guidance,
         "history": cfg.history,
         "progress_metric": cfg.progress_metric,
     }

@@ -45,7 +45,7 @@ from gymnasium.vector.utils import batch_space
 from vcep_mj import MAX_EPISODE_STEPS
 from vcep_mj._mj import mujoco, step_sensing_last
 from vcep_mj.env import PathPlanningEnv
-from vcep_mj.layouts import interpolate
+from vcep_mj.layouts import descent_bearing, interpolate
 from vcep_mj.scene import Scene
 
 __all__ = ["PathPlanningVectorEnv"]
@@ -104,7 +104,8 @@ class PathPlanningVectorEnv(VectorEnv):
         self._elapsed = np.zeros(k, dtype=np.int64)
         self._prev_potential = np.zeros(k)
         self._geodesic = first.progress_metric == "geodesic"
-        self._fields = np.zeros((k, 0, 0))  # each env's GeodesicField values, with geodesic progress
+        self._guided = first.path_guidance
+        self._fields = np.zeros((k, 0, 0))  # each env's GeodesicField values (geodesic progress, guidance)
         self._collisions = np.zeros(k, dtype=np.int64)
         self._goal = np.zeros((k, 2))
         self._autoreset = np.zeros(k, dtype=bool)
@@ -237,7 +238,7 @@ class PathPlanningVectorEnv(VectorEnv):
         info["position"] = np.array(info["position"])  # batched as (K, 2), as step does
         self._elapsed[i] = 0
         self._prev_potential[i] = env._prev_potential
-        if self._geodesic:
+        if self._geodesic or self._guided:
             assert env._field is not None
             if self._fields.shape[1:] != env._field.values.shape:
                 self._fields = np.zeros((self.num_envs, *env._field.values.shape))
@@ -343,6 +344,12 @@ class PathPlanningVectorEnv(VectorEnv):
         o[:, k_rays + 2] = np.where(norm > 0, fx / safe, 1.0)
         if first.previous_action:
             o[:, k_rays + 3] = command
+        if self._guided:
+            assert first._field is not None
+            field = first._field
+            sin_p, cos_p, ok = descent_bearing(self._fields[idx], field.origin_m, field.res_m, pos, axes)
+            o[:, -2] = np.where(ok, sin_p, o[:, k_rays + 1])
+            o[:, -1] = np.where(ok, cos_p, o[:, k_rays + 2])
         if first.history > 1:  # newest first, as the single env stacks them
             o = np.concatenate([o, self._obs[idx, : -self._frame]], axis=1)
         obs[idx] = o
