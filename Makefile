@@ -10,12 +10,12 @@ ARGS   ?=
 
 .PHONY: train test lint bench clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml constraints.txt
 	@# MuJoCo renders offscreen through EGL (Mesa): install it where it is missing and we may.
 	@ldconfig -p | grep -q 'libEGL.so.1' || { [ "$$(id -u)" = 0 ] && apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri >/dev/null; } || echo "warning: no libEGL; videos will be off"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q "$(TORCH)"
-	$(BIN)/pip install -q -e ".[dev,ray]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,ray]"
 	touch $@
 
 train: $(VENV)/.installed
@@ -28,7 +28,7 @@ lint: $(VENV)/.installed
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 
 bench: $(VENV)/.installed
-	$(BIN)/pip install -q -e ".[bench]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[bench]"
 	$(BIN)/python scripts/bench_env.py
 	$(BIN)/python scripts/bench_buffer.py
 	$(BIN)/python scripts/bench_train.py
