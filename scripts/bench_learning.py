@@ -85,15 +85,17 @@ def ablation_section(results: dict[str, dict]) -> list[str]:
     return [*lines, ""]
 
 
-def baseline(layouts: tuple[str, ...], episodes: int, seeds: list[int]) -> dict[str, float]:
-    """The scripted rules' success per layout, on the evaluation episodes of each seed."""
-    from vcep_mj.baseline import SENSORS, ScriptedPolicy
+def baseline(layouts: tuple[str, ...], episodes: int, seeds: list[int], guided: bool = False) -> dict[str, float]:
+    """The scripted rules' success per layout, on the evaluation episodes of each seed; `guided`:
+    the rules turning toward the known map's path bearing instead of the goal's (`GUIDED_SENSORS`)."""
+    from vcep_mj.baseline import GUIDED_SENSORS, SENSORS, ScriptedPolicy
     from vcep_mj.training import evaluate, make_env
 
     cfg = build_config("tuned")
     out = {}
     for layout in layouts:
-        env = make_env(cfg, layout=layout, **SENSORS)  # the rules read the paper's three rays
+        # the rules read the paper's three rays (and the path bearing, if guided)
+        env = make_env(cfg, layout=layout, **(GUIDED_SENSORS if guided else SENSORS))
         rates = []
         for seed in seeds:
             policy = ScriptedPolicy()
@@ -151,8 +153,8 @@ def stable_section(result: dict, base: dict[str, float], out: Path) -> list[str]
     return lines
 
 
-def generalise_figure(final: list[dict], layouts: list[str], base: dict[str, float], out: Path) -> Path:
-    """Held-out success per layout: each seed's dot, the mean over seeds as a bar, the rules as a tick."""
+def generalise_figure(final: list[dict], layouts: list[str], bases: dict[str, dict[str, float]], out: Path) -> Path:
+    """Held-out success per layout: each seed's dot, the mean over seeds as a bar, each baseline as a tick."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,7 +175,8 @@ def generalise_figure(final: list[dict], layouts: list[str], base: dict[str, flo
             alpha=0.8,
             label="each seed" if i == 0 else None,
         )
-    ax.plot(x, [base[lay] for lay in layouts], "_", ms=14, mew=2, color="k", label="scripted baseline")
+    for (label, base), color in zip(bases.items(), ("k", "tab:orange"), strict=False):
+        ax.plot(x, [base[lay] for lay in layouts], "_", ms=14, mew=2, color=color, label=label)
     ax.set_xticks(x, [lay.removeprefix("heldout_") for lay in layouts], rotation=60, fontsize=8)
     ax.set_ylabel("success rate (20 episodes)")
     ax.set_ylim(-0.05, 1.05)
@@ -186,24 +189,54 @@ def generalise_figure(final: list[dict], layouts: list[str], base: dict[str, flo
     return path
 
 
-def generalise_section(result: dict, base: dict[str, float], out: Path) -> list[str]:
+def generalise_section(
+    result: dict,
+    base: dict[str, float],
+    out: Path,
+    guided_base: dict[str, float] | None = None,
+    sensors_only: dict | None = None,
+) -> list[str]:
+    """The suite table of the `generalise` job. With `guided_base` (the preset tells the policy the
+    path bearing) the rules given the same bearing are a second baseline, and the goal asks the
+    policy to beat the better of the two; `sensors_only`: the job of the same preset without it."""
     final = [ev[-1] for ev in result["evals"]]
     layouts = [lay for lay in HELDOUT_SUITE if lay in final[0]]
     seeds = result["job"]["seeds"]
+    bases = {"scripted baseline": base, **({"rules + path bearing": guided_base} if guided_base else {})}
     lines = ["## Generalisation: trained on `random`, evaluated on the held-out suite", ""]
-    lines += ["| layout | " + " | ".join(f"seed {s}" for s in seeds) + " | scripted baseline |"]
-    lines += ["|---|" + "---|" * (len(seeds) + 1)]
+    lines += ["| layout | " + " | ".join(f"seed {s}" for s in seeds) + " | " + " | ".join(bases) + " |"]
+    lines += ["|---|" + "---|" * (len(seeds) + len(bases))]
     for lay in layouts:
-        lines.append(f"| {lay} | " + " | ".join(f"{f[lay]:.2f}" for f in final) + f" | {base[lay]:.2f} |")
+        cells = [f"{f[lay]:.2f}" for f in final] + [f"{b[lay]:.2f}" for b in bases.values()]
+        lines.append(f"| {lay} | " + " | ".join(cells) + " |")
     suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
-    b_suite = float(np.mean([base[lay] for lay in layouts]))
-    lines.append("| **suite mean** | " + " | ".join(f"**{v:.2f}**" for v in suite) + f" | **{b_suite:.2f}** |")
-    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > b_suite for v, f in zip(suite, final, strict=True))
+    b_suites = [float(np.mean([b[lay] for lay in layouts])) for b in bases.values()]
+    cells = [f"**{v:.2f}**" for v in suite + b_suites]
+    lines.append("| **suite mean** | " + " | ".join(cells) + " |")
+    best_base = max(b_suites)
+    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best_base for v, f in zip(suite, final, strict=True))
+    against = "the better baseline" if guided_base else "the baseline"
     lines += [
         "",
-        f"Goal (suite and `default` >= 0.90, above the baseline): **{ok} of {len(seeds)}** seeds (goal: 4 of 5).",
+        f"Goal (suite and `default` >= 0.90, above {against}): **{ok} of {len(seeds)}** seeds (goal: 4 of 5).",
         "",
-        f"![held-out success per layout]({out.name}/{generalise_figure(final, layouts, base, out).name})",
+    ]
+    if sensors_only is not None:
+        so_final = [ev[-1] for ev in sensors_only["evals"]]
+        so_suite = [float(np.mean([f[lay] for lay in layouts])) for f in so_final]
+        pairs = zip(so_suite, so_final, strict=True)
+        so_ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > b_suites[0] for v, f in pairs)
+        so_default = " ".join(f"{f['default']:.2f}" for f in so_final)
+        lines += [
+            "The same preset without the path bearing (`path_guidance=false`: PathPlanning-v1's sensors only, "
+            f"job `{sensors_only['job']['name']}`): suite mean per seed "
+            f"{' '.join(f'{v:.2f}' for v in so_suite)}, `default` "
+            f"{so_default}; the goal against the paper's rules: "
+            f"**{so_ok} of {len(so_final)}** seeds.",
+            "",
+        ]
+    lines += [
+        f"![held-out success per layout]({out.name}/{generalise_figure(final, layouts, bases, out).name})",
         "",
     ]
     return lines
@@ -221,9 +254,23 @@ def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
     # The held-out files changed once (session 5: two unsolvable layouts fixed): the generalise job
     # records the suite it was measured on. The ablation's stored rows predate that (see its section).
     suite = layouts_digest(HELDOUT_SUITE)
+    # With the path bearing in the preset, the same preset without it is measured beside it: what the
+    # policy reaches on its own sensors (PathPlanning-v1's), the preset before session 9.
+    sensors_only = {"path_guidance": False}
     return {
         "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
         "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise, suite)],
+        "generalise_sensors_only": [
+            SweepJob(
+                "generalise_sensors_only",
+                {**tuned, **generalise, **sensors_only, "video": False},
+                seeds,
+                {**generalise, **sensors_only},
+                suite,
+            )
+        ]
+        if tuned["path_guidance"]
+        else [],
         "ablation": [
             SweepJob(f"ablation_{name}", {**ablation_base, **generalise, **sensors, "video": False}, seeds[:3], sensors)
             for name, sensors in OBSERVATIONS.items()
@@ -256,6 +303,7 @@ def main() -> int:
     args = p.parse_args()
     seeds = list(range(2 if args.quick else args.seeds))
     jobs = all_jobs(args.quick, seeds)
+    jobs["generalise"] += jobs.pop("generalise_sensors_only")  # run and reported together
     run = jobs["stable"] + jobs["generalise"] if args.goal == "both" else jobs[args.goal]
     if args.goal == "ablation":  # a row with the tuned sensors is the generalise job: not run twice
         run = [j for j in run if j.overrides != jobs["generalise"][0].overrides]
@@ -281,7 +329,14 @@ def main() -> int:
     if "stable" in results:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
     if "generalise" in results:
-        lines += generalise_section(results["generalise"], baseline(HELDOUT_SUITE, 20, seeds), fig_dir)
+        guided = build_config("tuned").path_guidance
+        lines += generalise_section(
+            results["generalise"],
+            baseline(HELDOUT_SUITE, 20, seeds),
+            fig_dir,
+            baseline(HELDOUT_SUITE, 20, seeds, guided=True) if guided else None,
+            results.get("generalise_sensors_only"),
+        )
     rows = ablation_rows(jobs, results)
     if rows:
         lines += ablation_section(rows)

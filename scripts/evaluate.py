@@ -7,12 +7,14 @@
 
 Prints and saves (`--out`, default: the run folder's `evaluation/`) a summary per policy: success
 rate, collisions, path length, SPL and return. With a checkpoint, the scripted baseline runs too
-on the same episodes, unless `--no-baseline`. With `--failures`, one line per failed episode of
-each policy: how it ended (the time limit, or a collision with `collision="terminate"`), the
-collisions on the way, how close it came to the goal, the grid's shortest path, and whether the
-oracle (`vcep_mj.planner`: a search over the env's own physics with the whole map known) reaches
-the goal from that episode's start: a failure the oracle shares is the layout's, not the policy's.
-Saved as `failures_<layout>.json`. Exit code 2 on bad input.
+on the same episodes, unless `--no-baseline`; for a policy told the path bearing (`path_guidance`),
+also the rules given that bearing (`rules_path`, `vcep_mj.baseline.GUIDED_SENSORS`). With
+`--failures`, one line per failed episode of each policy: how it ended (the time limit, or a
+collision with `collision="terminate"`), the collisions on the way, how close it came to the goal,
+the grid's shortest path, and whether the oracle (`vcep_mj.planner`: a search over the env's own
+physics with the whole map known) reaches the goal from that episode's start: a failure the oracle
+shares is the layout's, not the policy's. Saved as `failures_<layout>.json`. Exit code 2 on bad
+input.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import functools
 import sys
 from pathlib import Path
 
-from vcep_mj.baseline import SENSORS, ScriptedPolicy
+from vcep_mj.baseline import GUIDED_SENSORS, SENSORS, ScriptedPolicy
 from vcep_mj.cli import ArgumentParser, fail
 from vcep_mj.config import Config
 from vcep_mj.ddpg import DDPG
@@ -159,6 +161,12 @@ def main(argv: list[str] | None = None) -> int:
         policy = ScriptedPolicy()
         summary, failures["baseline"] = evaluate_policy(
             "baseline", policy, policy.reset, cfg, args, out, video, **SENSORS
+        )
+        summaries.append(summary)
+    if agent is not None and cfg.path_guidance and not args.no_baseline:
+        policy = ScriptedPolicy()
+        summary, failures["rules_path"] = evaluate_policy(
+            "rules_path", policy, policy.reset, cfg, args, out, video, **GUIDED_SENSORS
         )
         summaries.append(summary)
     path = out / f"summary_{layout_label(args.layout)}.json"

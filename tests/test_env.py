@@ -185,6 +185,23 @@ def test_the_scripted_rules_refuse_another_observation():
         ScriptedPolicy()(np.zeros(13, np.float32))
 
 
+def test_the_scripted_rules_with_the_path_bearing_pass_the_long_wall_that_stops_them_without():
+    # heldout_long_wall: turning toward the goal, the rules drive into the dead end left of the
+    # gap, again after every respawn; turning toward the path bearing they go round its right end.
+    from vcep_mj.baseline import GUIDED_SENSORS, SENSORS
+
+    for sensors, reached in ((SENSORS, False), (GUIDED_SENSORS, True)):
+        env = PathPlanningEnv(layout="heldout_long_wall", **sensors)
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == ((8,) if sensors is GUIDED_SENSORS else (6,))
+        policy, info = ScriptedPolicy(), {}
+        for _ in range(300):
+            obs, _, terminated, _, info = env.step(policy(obs))
+            if terminated:
+                break
+        assert info["is_success"] is reached, sensors
+
+
 def _steady_state(env, action, steps=40, skip=15):
     env.reset(options={"layout": EMPTY_CENTRE})
     d, m = env.data, env.model

@@ -84,6 +84,33 @@ def test_one_adam_call_for_all_rows_rounds_as_each_row_alone():
     assert not net.flat[:, net.n_params :].any()  # the padding stays zero
 
 
+def test_adam_rows_at_different_step_counts_match_each_row_alone_with_reused_buffers():
+    # Agents of a lockstep group start learning at different env steps, so their step counts differ
+    # and Adam steps row by row (`_one_call` off) on views of `param` and `grad` that it keeps while
+    # the learner passes the same buffers (filled in place), and rebuilds for a new grad buffer.
+    if not FAST_PATH_AVAILABLE:
+        pytest.skip("this torch lacks torch._fused_adam_")
+    net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in range(3)], tanh_output=True)
+    stacked = Adam(net.flat, lr=1e-3)
+    stacked.set_row(1, torch.zeros(0), torch.zeros(0), 7)  # row 1 is 7 steps ahead
+    assert not stacked._one_call
+    alone = [net.select(torch.tensor([k])) for k in range(3)]
+    alone_opts = [Adam(a.flat, lr=1e-3) for a in alone]
+    alone_opts[1].set_row(0, torch.zeros(0), torch.zeros(0), 7)
+    gen = torch.Generator().manual_seed(2)
+    grad = torch.zeros_like(net.flat)
+    for i in range(6):
+        if i == 3:
+            grad = torch.zeros_like(net.flat)  # a new buffer: the kept views must not be used
+        grad[:, : net.n_params] = torch.randn(3, net.n_params, generator=gen)
+        stacked.step(net.flat, grad)
+        for k, (a, opt) in enumerate(zip(alone, alone_opts, strict=True)):
+            opt.step(a.flat, grad[k : k + 1].clone())
+    for k, a in enumerate(alone):
+        assert torch.equal(net.flat[k], a.flat[0]) and torch.equal(stacked.m[k], alone_opts[k].m[0])
+    assert stacked.steps.tolist() == [6.0, 13.0, 6.0]
+
+
 def test_reference_forward_is_differentiable_and_matches_fast_path():
     for tanh in (False, True):
         net = StackedMLP([5, 16, 8, 3], [torch.Generator().manual_seed(s) for s in range(2)], tanh_output=tanh)

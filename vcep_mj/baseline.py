@@ -26,6 +26,9 @@ import numpy as np
 SENSORS = {"n_rays": 3, "ray_angle_deg": 45.0, "previous_action": False, "path_guidance": False, "history": 1}
 """The env arguments of the observation the rules read (the paper's: `PathPlanning-v0`); compare a
 learned policy with other sensors against the rules on the same layouts and seeds with these."""
+GUIDED_SENSORS = {**SENSORS, "path_guidance": True}
+"""The paper's observation and the bearing of the known map's shortest path (`(8,)`): the rules
+steer toward that bearing instead of the goal's, the baseline of a policy with `path_guidance`."""
 
 
 class ScriptedPolicy:
@@ -34,6 +37,10 @@ class ScriptedPolicy:
     It keeps one bit of state: while the front ray stays blocked it keeps turning the way it chose
     first (without it, "turn toward the goal" flips sign every step and the robot drives into the
     box). Call `reset()` at the start of each episode.
+
+    It reads the paper's observation (`SENSORS`, shape `(6,)`) or that with the path bearing
+    (`GUIDED_SENSORS`, `(8,)`): then "turn toward the goal" turns toward the shortest path's
+    bearing instead, and the rules follow the known map's plan around the walls.
     """
 
     def __init__(self, react_fraction: float = 0.6, side_margin_fraction: float = 0.25, goal_gain: float = 2.0) -> None:
@@ -50,13 +57,15 @@ class ScriptedPolicy:
         self._avoid_turn = 0.0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if np.shape(obs) != (6,):
+        if np.shape(obs) not in ((6,), (8,)):
             raise ValueError(
                 f"the scripted rules read the paper's observation of shape (6,) (3 rays, goal distance, "
-                f"sin and cos of its bearing: env arguments {SENSORS}), got shape {np.shape(obs)}"
+                f"sin and cos of its bearing: env arguments {SENSORS}), or (8,) with the path bearing "
+                f"({GUIDED_SENSORS}), got shape {np.shape(obs)}"
             )
         left, front, right = (float(v) < self.react_fraction for v in obs[:3])
-        bearing = math.atan2(float(obs[4]), float(obs[5]))
+        s, c = (obs[6], obs[7]) if len(obs) == 8 else (obs[4], obs[5])
+        bearing = math.atan2(float(s), float(c))
         if front and left and right:
             turn = 1.0 if obs[0] > obs[2] else -1.0
         elif front and left:

@@ -560,6 +560,11 @@ def has_turn_room(layout: Layout, arena_half_m: float, turn_radius_m: float) -> 
     return False
 
 
+def _clear_of(box: Box, points: tuple[tuple[float, float], ...], margin_m: float) -> bool:
+    """Whether `box` keeps `margin_m` from each of `points` (a random layout's start and goal)."""
+    return not any(box.contains(x, y, margin_m) for x, y in points)
+
+
 def random_layout(
     rng: np.random.Generator,
     arena_half_m: float,
@@ -590,12 +595,13 @@ def random_layout(
                 break
         else:
             continue
+        ends = ((sx, sy), (gx, gy))
         boxes = []
         for _ in range(int(rng.integers(spec.boxes[0], spec.boxes[1] + 1))):
             x, y = rng.uniform(-arena_half_m + 0.2, arena_half_m - 0.2, size=2)
             hx, hy = rng.uniform(*spec.box_half_m, size=2)
             box = Box(float(x), float(y), float(hx), float(hy))
-            if not (box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear)):
+            if _clear_of(box, ends, keep_clear):
                 boxes.append(box)
         if spec.walls[1] > 0:
             for _ in range(int(rng.integers(spec.walls[0], spec.walls[1] + 1))):
@@ -603,7 +609,7 @@ def random_layout(
                 half_length = float(rng.uniform(*spec.wall_length_m)) / 2
                 along_x = bool(rng.random() < 0.5)
                 box = Box(float(x), float(y), half_length if along_x else 0.05, 0.05 if along_x else half_length)
-                if not (box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear)):
+                if _clear_of(box, ends, keep_clear):
                     boxes.append(box)
         if spec.random_heading:
             yaw = float(rng.uniform(-math.pi, math.pi))
@@ -622,7 +628,7 @@ def random_layout(
                 box = Box(float(cx), float(cy + offset), 0.05, half_length)
             else:
                 box = Box(float(cx + offset), float(cy), half_length, 0.05)
-            if box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear):
+            if not _clear_of(box, ends, keep_clear):
                 continue
             layout = Layout((*boxes, box), layout.start, layout.goal, "random")
         elif spec.blocked_share > 0 and want_blocked != segment_blocked(layout):
@@ -632,7 +638,7 @@ def random_layout(
             t = float(rng.uniform(0.35, 0.65))
             hx, hy = rng.uniform(*spec.box_half_m, size=2)
             box = Box(float(sx + t * (gx - sx)), float(sy + t * (gy - sy)), float(hx), float(hy))
-            if box.contains(sx, sy, keep_clear) or box.contains(gx, gy, keep_clear):
+            if not _clear_of(box, ends, keep_clear):
                 continue
             layout = Layout((*boxes, box), layout.start, layout.goal, "random")
         if spec.turn_room and not has_turn_room(layout, arena_half_m, turn_radius_m):

@@ -318,7 +318,17 @@ class Adam:
             torch._fused_adam_([param], [grad], [self.m], [self.v], [], [self._first_step], **options)
             return
         m, v, steps = self._rows
-        torch._fused_adam_(list(param.unbind(0)), list(grad.unbind(0)), m, v, [], steps, **options)
+        params, grads = self._param_rows(param, grad)
+        torch._fused_adam_(params, grads, m, v, [], steps, **options)
+
+    def _param_rows(self, param: torch.Tensor, grad: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The row views of `param` and `grad`, kept while they are the same tensors over the same
+        memory (a learner passes the same buffers every update): `unbind` is ~3% of an update at K = 10."""
+        key = (id(param), param.data_ptr(), id(grad), grad.data_ptr())
+        if getattr(self, "_param_key", None) != key:
+            self._param_key = key
+            self._param_views = (list(param.unbind(0)), list(grad.unbind(0)))
+        return self._param_views
 
     def _plain_step(self, param: torch.Tensor, grad: torch.Tensor) -> None:
         """`torch.optim.Adam`'s arithmetic (its for-loop implementation), row by row at once."""

@@ -15,7 +15,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -219,6 +219,20 @@ def _with_learner_stats(stats: EpisodeStats, member: Member) -> EpisodeStats:
     return stats
 
 
+class _Steps(NamedTuple):
+    """What `_EnvSet.step` returns: one row (or item) per active agent."""
+
+    obs: np.ndarray
+    rewards: list[float]
+    terminated: list[bool]
+    truncated: list[bool]
+    positions: list[tuple[float, float]]
+    collided: list[bool]
+    success: list[bool]
+    collisions: list[int]
+    goal_distances: list[float]
+
+
 class _EnvSet:
     """The agents' training envs behind one interface: one vector env (env k for agent k), or a
     list of single envs. `reset(ks, seeds)` and `step(active, actions)` return per-agent arrays."""
@@ -255,13 +269,12 @@ class _EnvSet:
         env = self.vector.envs[k] if self.vector is not None else self.singles[k].unwrapped
         return env.layout, env.arena_half_m
 
-    def step(self, active: list[int], actions: np.ndarray):
-        """Step the envs of `active`: next obs, rewards, terminated, truncated, positions, collided,
-        success, collision counts and goal distances, one row (or item) per active agent."""
+    def step(self, active: list[int], actions: np.ndarray) -> _Steps:
+        """Step the envs of `active` (see `_Steps`)."""
         if self.vector is not None:
             idx = np.asarray(active)
             next_obs, reward, terminated, truncated, info = self.vector.step_envs(idx, actions)
-            return (
+            return _Steps(
                 next_obs,
                 reward.tolist(),
                 terminated.tolist(),
@@ -274,7 +287,7 @@ class _EnvSet:
             )
         rows = [self.singles[k].step(actions[j]) for j, k in enumerate(active)]
         infos = [r[4] for r in rows]
-        return (
+        return _Steps(
             np.stack([r[0] for r in rows]),
             [r[1] for r in rows],
             [r[2] for r in rows],
