@@ -13,6 +13,9 @@ Goals (issue 11), with the `tuned` preset and no other setting:
 - generalise: trained on `random` layouts only, 2000 episodes, then evaluated on the held-out suite
   (`vcep_mj.layouts.HELDOUT_SUITE`, 20 episodes each): success >= 0.90 on the suite and on
   `default` in at least 4 of 5 seeds, and above the scripted baseline on the same episodes.
+  Beside it, the same preset with the other answer to `path_guidance` (told the known map's path
+  bearing, PathPlanning-v2, or not), on the same episodes, with the rules given the bearing as a
+  second baseline where the policy is given it: measured, not used to choose.
 - ablation (not a goal: how the observation was chosen): `generalise` for each observation in
   `OBSERVATIONS`, 3 seeds, evaluated also on `random` (20 fresh layouts of the training
   distribution, from the evaluation seed stream: a validation set). The choice uses that
@@ -31,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from vcep_mj.cli import ArgumentParser
-from vcep_mj.config import build_config
+from vcep_mj.config import Config, build_config
 from vcep_mj.fileio import atomic_write_text
 from vcep_mj.layouts import HELDOUT_SUITE, layouts_digest
 from vcep_mj.study.sweep import TUNED_3_RAYS, SweepJob, finished_jobs, run_sweep
@@ -153,7 +156,9 @@ def stable_section(result: dict, base: dict[str, float], out: Path) -> list[str]
     return lines
 
 
-def generalise_figure(final: list[dict], layouts: list[str], bases: dict[str, dict[str, float]], out: Path) -> Path:
+def generalise_figure(
+    final: list[dict], layouts: list[str], bases: dict[str, dict[str, float]], path: Path, title: str
+) -> Path:
     """Held-out success per layout: each seed's dot, the mean over seeds as a bar, each baseline as a tick."""
     import matplotlib
 
@@ -180,30 +185,22 @@ def generalise_figure(final: list[dict], layouts: list[str], bases: dict[str, di
     ax.set_xticks(x, [lay.removeprefix("heldout_") for lay in layouts], rotation=60, fontsize=8)
     ax.set_ylabel("success rate (20 episodes)")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("Held-out suite, trained on random layouts only")
+    ax.set_title(title)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
-    path = out / "learning_heldout.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def generalise_section(
-    result: dict,
-    base: dict[str, float],
-    out: Path,
-    guided_base: dict[str, float] | None = None,
-    sensors_only: dict | None = None,
-) -> list[str]:
-    """The suite table of the `generalise` job. With `guided_base` (the preset tells the policy the
-    path bearing) the rules given the same bearing are a second baseline, and the goal asks the
-    policy to beat the better of the two; `sensors_only`: the job of the same preset without it."""
+def generalise_section(result: dict, bases: dict[str, dict[str, float]], figure: Path, title: str) -> list[str]:
+    """The held-out suite table of one job trained on `random`, with `bases` (the scripted rules,
+    and the rules given the path bearing where the policy is given it) beside: the goal asks the
+    suite mean and `default` >= 0.90, above the best of them."""
     final = [ev[-1] for ev in result["evals"]]
     layouts = [lay for lay in HELDOUT_SUITE if lay in final[0]]
     seeds = result["job"]["seeds"]
-    bases = {"scripted baseline": base, **({"rules + path bearing": guided_base} if guided_base else {})}
-    lines = ["## Generalisation: trained on `random`, evaluated on the held-out suite", ""]
+    lines = [f"## {title}", ""]
     lines += ["| layout | " + " | ".join(f"seed {s}" for s in seeds) + " | " + " | ".join(bases) + " |"]
     lines += ["|---|" + "---|" * (len(seeds) + len(bases))]
     for lay in layouts:
@@ -211,32 +208,16 @@ def generalise_section(
         lines.append(f"| {lay} | " + " | ".join(cells) + " |")
     suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
     b_suites = [float(np.mean([b[lay] for lay in layouts])) for b in bases.values()]
-    cells = [f"**{v:.2f}**" for v in suite + b_suites]
-    lines.append("| **suite mean** | " + " | ".join(cells) + " |")
-    best_base = max(b_suites)
-    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best_base for v, f in zip(suite, final, strict=True))
-    against = "the better baseline" if guided_base else "the baseline"
+    lines.append("| **suite mean** | " + " | ".join(f"**{v:.2f}**" for v in suite + b_suites) + " |")
+    best = max(b_suites)
+    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best for v, f in zip(suite, final, strict=True))
+    against = "the better baseline" if len(bases) > 1 else "the baseline"
     lines += [
         "",
         f"Goal (suite and `default` >= 0.90, above {against}): **{ok} of {len(seeds)}** seeds (goal: 4 of 5).",
         "",
-    ]
-    if sensors_only is not None:
-        so_final = [ev[-1] for ev in sensors_only["evals"]]
-        so_suite = [float(np.mean([f[lay] for lay in layouts])) for f in so_final]
-        pairs = zip(so_suite, so_final, strict=True)
-        so_ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > b_suites[0] for v, f in pairs)
-        so_default = " ".join(f"{f['default']:.2f}" for f in so_final)
-        lines += [
-            "The same preset without the path bearing (`path_guidance=false`: PathPlanning-v1's sensors only, "
-            f"job `{sensors_only['job']['name']}`): suite mean per seed "
-            f"{' '.join(f'{v:.2f}' for v in so_suite)}, `default` "
-            f"{so_default}; the goal against the paper's rules: "
-            f"**{so_ok} of {len(so_final)}** seeds.",
-            "",
-        ]
-    lines += [
-        f"![held-out success per layout]({out.name}/{generalise_figure(final, layouts, bases, out).name})",
+        f"![held-out success per layout]({figure.parent.name}/"
+        f"{generalise_figure(final, layouts, bases, figure, title).name})",
         "",
     ]
     return lines
@@ -254,23 +235,18 @@ def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
     # The held-out files changed once (session 5: two unsolvable layouts fixed): the generalise job
     # records the suite it was measured on. The ablation's stored rows predate that (see its section).
     suite = layouts_digest(HELDOUT_SUITE)
-    # With the path bearing in the preset, the same preset without it is measured beside it: what the
-    # policy reaches on its own sensors (PathPlanning-v1's), the preset before session 9.
-    sensors_only = {"path_guidance": False}
+    # The preset with the other answer to "is the policy told the known map's path bearing?"
+    # (PathPlanning-v2 against v1's sensors only), measured beside it on the same episodes.
+    other = {"path_guidance": not tuned["path_guidance"]}
+    other_name = "generalise_sensors_only" if tuned["path_guidance"] else "generalise_path_guidance"
     return {
         "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
-        "generalise": [SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise, suite)],
-        "generalise_sensors_only": [
+        "generalise": [
+            SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise, suite),
             SweepJob(
-                "generalise_sensors_only",
-                {**tuned, **generalise, **sensors_only, "video": False},
-                seeds,
-                {**generalise, **sensors_only},
-                suite,
-            )
-        ]
-        if tuned["path_guidance"]
-        else [],
+                other_name, {**tuned, **generalise, **other, "video": False}, seeds, {**generalise, **other}, suite
+            ),
+        ],
         "ablation": [
             SweepJob(f"ablation_{name}", {**ablation_base, **generalise, **sensors, "video": False}, seeds[:3], sensors)
             for name, sensors in OBSERVATIONS.items()
@@ -303,7 +279,6 @@ def main() -> int:
     args = p.parse_args()
     seeds = list(range(2 if args.quick else args.seeds))
     jobs = all_jobs(args.quick, seeds)
-    jobs["generalise"] += jobs.pop("generalise_sensors_only")  # run and reported together
     run = jobs["stable"] + jobs["generalise"] if args.goal == "both" else jobs[args.goal]
     if args.goal == "ablation":  # a row with the tuned sensors is the generalise job: not run twice
         run = [j for j in run if j.overrides != jobs["generalise"][0].overrides]
@@ -328,15 +303,22 @@ def main() -> int:
     ]
     if "stable" in results:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
-    if "generalise" in results:
-        guided = build_config("tuned").path_guidance
-        lines += generalise_section(
-            results["generalise"],
-            baseline(HELDOUT_SUITE, 20, seeds),
-            fig_dir,
-            baseline(HELDOUT_SUITE, 20, seeds, guided=True) if guided else None,
-            results.get("generalise_sensors_only"),
-        )
+    rules = {}  # the baselines, computed once: the paper's rules, and the rules given the path bearing
+    for job in jobs["generalise"]:
+        if job.name not in results:
+            continue
+        guided = Config.from_dict(job.overrides).path_guidance
+        for g in (False, True)[: 1 + guided]:
+            if g not in rules:
+                rules[g] = baseline(HELDOUT_SUITE, 20, seeds, guided=g)
+        bases = {"scripted baseline": rules[False], **({"rules + path bearing": rules[True]} if guided else {})}
+        if job.name == "generalise":
+            title, figure = "Generalisation: trained on `random`, evaluated on the held-out suite", "learning_heldout"
+        else:
+            told = "told" if guided else "not told"
+            title = f"The same, the policy {told} the path bearing (`path_guidance={str(guided).lower()}`)"
+            figure = f"learning_heldout_{job.name.removeprefix('generalise_')}"
+        lines += generalise_section(results[job.name], bases, fig_dir / f"{figure}.png", title)
     rows = ablation_rows(jobs, results)
     if rows:
         lines += ablation_section(rows)
