@@ -13,9 +13,10 @@ Goals (issue 11), with the `tuned` preset and no other setting:
 - generalise: trained on `random` layouts only, 2000 episodes, then evaluated on the held-out suite
   (`vcep_mj.layouts.HELDOUT_SUITE`, 20 episodes each): success >= 0.90 on the suite and on
   `default` in at least 4 of 5 seeds, and above the scripted baseline on the same episodes.
-  Beside it, the same preset with the other answer to `path_guidance` (told the known map's path
-  bearing, PathPlanning-v2, or not), on the same episodes, with the rules given the bearing as a
-  second baseline where the policy is given it: measured, not used to choose.
+  Beside it (`GUIDANCE_ROWS`, 5 seeds each), the same preset with what the policy is told of the
+  known map (the path bearing, PathPlanning-v2, or not) and what the progress reward measures
+  changed, on the same episodes, with the rules given the bearing as a second baseline where the
+  policy is given it: measured, not used to choose.
 - ablation (not a goal: how the observation was chosen): `generalise` for each observation in
   `OBSERVATIONS`, 3 seeds, evaluated also on `random` (20 fresh layouts of the training
   distribution, from the evaluation seed stream: a validation set). The choice uses that
@@ -47,6 +48,15 @@ OBSERVATIONS = {
     "rays9_prev": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True},
     # not a sensor: v1's sensors with target-policy smoothing, the stability sweep's best-held row
     "rays9_prev_smooth": {"n_rays": 9, "ray_angle_deg": 90.0, "previous_action": True, "target_noise": 0.2},
+}
+# Beside the `generalise` job, 5 seeds each: the preset, but what the policy is told of the known map
+# and what the progress reward measures (session 9's `guidance` sweep chose both for the preset, on
+# validation layouts): measured on the suite, never used to choose.
+GUIDANCE_ROWS = {
+    # the preset of session 8: PathPlanning-v1's sensors only, the straight goal distance as progress
+    "generalise_sensors_only": {"path_guidance": False, "progress_metric": "euclidean"},
+    # told the path bearing, progress still the straight distance
+    "generalise_path_guidance": {"path_guidance": True, "progress_metric": "euclidean"},
 }
 # The learner of the ablation: the `tuned` preset as it was when the ablation ran (written out, so
 # that a later change of the preset does not orphan these jobs); its rows differ only in what the
@@ -223,6 +233,37 @@ def generalise_section(result: dict, bases: dict[str, dict[str, float]], figure:
     return lines
 
 
+def guidance_section(results: list[dict], bases: dict[str, dict[str, float]]) -> list[str]:
+    """The preset against its guidance rows on the suite (5 seeds each, the same episodes)."""
+    layouts = list(HELDOUT_SUITE)
+    b_suite = {label: float(np.mean([b[lay] for lay in layouts])) for label, b in bases.items()}
+    lines = [
+        "## What the policy is told of the map (trained on `random`, held-out suite)",
+        "",
+        "The preset (`generalise` above) and the same preset with what the policy is told and what the "
+        "progress reward measures changed (`GUIDANCE_ROWS`); measured on the suite, never used to choose "
+        "(the `guidance` sweep chose on validation layouts, docs/TUNING.md). Baselines on the same episodes: "
+        + ", ".join(f"{label} {v:.2f}" for label, v in b_suite.items())
+        + ". The goal counts a seed whose suite mean and `default` are >= 0.90 and above every baseline its "
+        "policy is compared with (the rules given the path bearing only where the policy is given it).",
+        "",
+        "| job | path bearing | progress reward | suite mean | suite per seed | `default` per seed | goal |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        cfg = Config.from_dict(r["job"]["overrides"])
+        final = [ev[-1] for ev in r["evals"]]
+        suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
+        best = max(b_suite.values()) if cfg.path_guidance else b_suite["scripted baseline"]
+        ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best for v, f in zip(suite, final, strict=True))
+        default = " ".join(f"{f['default']:.2f}" for f in final)
+        lines.append(
+            f"| {r['job']['name']} | {'yes' if cfg.path_guidance else 'no'} | {cfg.progress_metric} | "
+            f"{np.mean(suite):.2f} | {' '.join(f'{v:.2f}' for v in suite)} | {default} | {ok} of {len(final)} |"
+        )
+    return [*lines, ""]
+
+
 def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
     """The jobs of each goal (with the `tuned` preset as it is now) and of the ablation."""
     tuned = build_config("tuned").to_dict()
@@ -235,17 +276,17 @@ def all_jobs(quick: bool, seeds: list[int]) -> dict[str, list[SweepJob]]:
     # The held-out files changed once (session 5: two unsolvable layouts fixed): the generalise job
     # records the suite it was measured on. The ablation's stored rows predate that (see its section).
     suite = layouts_digest(HELDOUT_SUITE)
-    # The preset with the other answer to "is the policy told the known map's path bearing?"
-    # (PathPlanning-v2 against v1's sensors only), measured beside it on the same episodes.
-    other = {"path_guidance": not tuned["path_guidance"]}
-    other_name = "generalise_sensors_only" if tuned["path_guidance"] else "generalise_path_guidance"
+    # The preset's guidance rows (GUIDANCE_ROWS), but one that is the preset itself.
+    rows = [
+        SweepJob(name, {**tuned, **generalise, **row, "video": False}, seeds, {**generalise, **row}, suite)
+        for name, row in GUIDANCE_ROWS.items()
+        if any(tuned[k] != v for k, v in row.items())
+    ]
     return {
         "stable": [SweepJob("stable", {**tuned, **stable, "video": False}, seeds, stable)],
         "generalise": [
             SweepJob("generalise", {**tuned, **generalise, "video": False}, seeds, generalise, suite),
-            SweepJob(
-                other_name, {**tuned, **generalise, **other, "video": False}, seeds, {**generalise, **other}, suite
-            ),
+            *rows,
         ],
         "ablation": [
             SweepJob(f"ablation_{name}", {**ablation_base, **generalise, **sensors, "video": False}, seeds[:3], sensors)
@@ -276,10 +317,16 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=Path("studies/learning"))
     p.add_argument("--report", type=Path, default=Path("docs/LEARNING.md"))
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--only", nargs="+", metavar="JOB", help="run only these jobs of the goal (by name)")
     args = p.parse_args()
     seeds = list(range(2 if args.quick else args.seeds))
     jobs = all_jobs(args.quick, seeds)
     run = jobs["stable"] + jobs["generalise"] if args.goal == "both" else jobs[args.goal]
+    if args.only:
+        unknown = set(args.only) - {j.name for j in run}
+        if unknown:
+            p.error(f"--only: no such job of --goal {args.goal}: {sorted(unknown)}; there are {[j.name for j in run]}")
+        run = [j for j in run if j.name in args.only]
     if args.goal == "ablation":  # a row with the tuned sensors is the generalise job: not run twice
         run = [j for j in run if j.overrides != jobs["generalise"][0].overrides]
     t0 = time.perf_counter()
@@ -303,22 +350,18 @@ def main() -> int:
     ]
     if "stable" in results:
         lines += stable_section(results["stable"], baseline(("default",), 20, seeds), fig_dir)
-    rules = {}  # the baselines, computed once: the paper's rules, and the rules given the path bearing
-    for job in jobs["generalise"]:
-        if job.name not in results:
-            continue
-        guided = Config.from_dict(job.overrides).path_guidance
-        for g in (False, True)[: 1 + guided]:
-            if g not in rules:
-                rules[g] = baseline(HELDOUT_SUITE, 20, seeds, guided=g)
+    gen = [job for job in jobs["generalise"] if job.name in results]
+    guided = any(Config.from_dict(job.overrides).path_guidance for job in gen)
+    if gen:
+        rules = {g: baseline(HELDOUT_SUITE, 20, seeds, guided=g) for g in (False, True)[: 1 + guided]}
         bases = {"scripted baseline": rules[False], **({"rules + path bearing": rules[True]} if guided else {})}
-        if job.name == "generalise":
-            title, figure = "Generalisation: trained on `random`, evaluated on the held-out suite", "learning_heldout"
-        else:
-            told = "told" if guided else "not told"
-            title = f"The same, the policy {told} the path bearing (`path_guidance={str(guided).lower()}`)"
-            figure = f"learning_heldout_{job.name.removeprefix('generalise_')}"
-        lines += generalise_section(results[job.name], bases, fig_dir / f"{figure}.png", title)
+    if "generalise" in results:
+        preset_guided = build_config("tuned").path_guidance
+        shown = bases if preset_guided else {"scripted baseline": rules[False]}
+        title = "Generalisation: trained on `random`, evaluated on the held-out suite"
+        lines += generalise_section(results["generalise"], shown, fig_dir / "learning_heldout.png", title)
+    if len(gen) > 1:
+        lines += guidance_section([results[job.name] for job in gen], bases)
     rows = ablation_rows(jobs, results)
     if rows:
         lines += ablation_section(rows)
