@@ -272,12 +272,25 @@ def section(
     ]
     lines = summarise(results, [j.name for j in jobs], sweep.scored_on())
     if sweep.validation:
-        lines += ["", "Final success per validation world (mean over seeds):", ""]
-        lines += ["| configuration | " + " | ".join(sweep.validation) + " |", "|---|" + "---|" * len(sweep.validation)]
+        first = jobs[0].name  # the row the rule compares with (`tuned`)
+        lines += ["", f"Final success per validation world (mean over seeds), and each row against `{first}`:", ""]
+        lines += [
+            "| configuration | " + " | ".join(sweep.validation) + f" | final - {first} | AUC - {first} |",
+            "|---|" + "---|" * (len(sweep.validation) + 2),
+        ]
+        scored = sweep.scored_on()
+        means = {
+            job.name: [np.mean([s[k] for s in seed_scores(results[job.name], scored)]) for k in ("final", "auc")]
+            for job in jobs
+            if job.name in results
+        }
         for job in jobs:
             if job.name in results:
                 finals = [np.mean([s["final"] for s in seed_scores(results[job.name], n)]) for n in sweep.validation]
-                lines.append(f"| {job.name} | " + " | ".join(f"{f:.2f}" for f in finals) + " |")
+                delta = [f"{means[job.name][i] - means[first][i]:+.3f}" for i in (0, 1)] if first in means else ["", ""]
+                lines.append(
+                    f"| {job.name} | " + " | ".join(f"{f:.2f}" for f in finals) + " | " + " | ".join(delta) + " |"
+                )
     return header + lines + [""]
 
 
@@ -318,7 +331,8 @@ def main() -> int:
         "highest final. "
         "For `world` (written before it ran): a row's world replaces the preset's if its final validation success "
         "(the mean of its two shared validation worlds) beats `tuned`'s by at least 0.05 without a lower AUC; of "
-        "several, the highest final. "
+        "several, the highest final. For `guidance` (written before it ran): `world`'s rule, with `tuned` rerun "
+        "beside the rows on the same code. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
