@@ -203,6 +203,17 @@ def generalise_figure(
     return path
 
 
+GOAL = 0.90
+"""The generalisation goal's success on the suite and on `default`."""
+
+
+def meets_goal(suite: float, default: float, baseline: float) -> bool:
+    """Suite mean and `default` at least `GOAL`, the suite above `baseline`. Success rates are
+    multiples of 1/540 here (27 layouts x 20 episodes), so a mean that is exactly 0.9 counts: the
+    float sum may land a rounding error below it."""
+    return suite >= GOAL - 1e-9 and default >= GOAL - 1e-9 and suite > baseline
+
+
 def generalise_section(result: dict, bases: dict[str, dict[str, float]], figure: Path, title: str) -> list[str]:
     """The held-out suite table of one job trained on `random`, with `bases` (the scripted rules,
     and the rules given the path bearing where the policy is given it) beside: the goal asks the
@@ -218,9 +229,9 @@ def generalise_section(result: dict, bases: dict[str, dict[str, float]], figure:
         lines.append(f"| {lay} | " + " | ".join(cells) + " |")
     suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
     b_suites = [float(np.mean([b[lay] for lay in layouts])) for b in bases.values()]
-    lines.append("| **suite mean** | " + " | ".join(f"**{v:.2f}**" for v in suite + b_suites) + " |")
+    lines.append("| **suite mean** | " + " | ".join(f"**{v:.3f}**" for v in suite + b_suites) + " |")
     best = max(b_suites)
-    ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best for v, f in zip(suite, final, strict=True))
+    ok = sum(meets_goal(v, f["default"], best) for v, f in zip(suite, final, strict=True))
     against = "the better baseline" if len(bases) > 1 else "the baseline"
     lines += [
         "",
@@ -255,11 +266,11 @@ def guidance_section(results: list[dict], bases: dict[str, dict[str, float]]) ->
         final = [ev[-1] for ev in r["evals"]]
         suite = [float(np.mean([f[lay] for lay in layouts])) for f in final]
         best = max(b_suite.values()) if cfg.path_guidance else b_suite["scripted baseline"]
-        ok = sum(v >= 0.90 and f["default"] >= 0.90 and v > best for v, f in zip(suite, final, strict=True))
+        ok = sum(meets_goal(v, f["default"], best) for v, f in zip(suite, final, strict=True))
         default = " ".join(f"{f['default']:.2f}" for f in final)
         lines.append(
             f"| {r['job']['name']} | {'yes' if cfg.path_guidance else 'no'} | {cfg.progress_metric} | "
-            f"{np.mean(suite):.2f} | {' '.join(f'{v:.2f}' for v in suite)} | {default} | {ok} of {len(final)} |"
+            f"{np.mean(suite):.3f} | {' '.join(f'{v:.3f}' for v in suite)} | {default} | {ok} of {len(final)} |"
         )
     return [*lines, ""]
 

@@ -267,6 +267,18 @@ def test_evaluate_script_runs_checkpoint_and_baseline_and_records(tmp_path):
     assert bad.returncode == 2 and "corrupt" in bad.stderr
 
 
+def test_evaluate_adds_the_rules_with_the_path_bearing_for_a_guided_policy(tmp_path):
+    # A policy told the path bearing (PathPlanning-v2) is compared with the rules given it too.
+    args = ["--out", str(tmp_path), "--name", "g", "--episodes", "1", "--no-video", "--path-guidance", *TINY]
+    assert _run(args).returncode == 0
+    cmd = [str(tmp_path / "g"), "--layout", "heldout_long_wall", "--episodes", "1", "--max-episode-steps", "300"]
+    r = subprocess.run(EVALUATE + cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    summaries = json.loads((tmp_path / "g" / "evaluation" / "summary_heldout_long_wall.json").read_text())
+    assert [s["policy"] for s in summaries] == ["ddpg", "baseline", "rules_path"]
+    assert "rules_path on heldout_long_wall: success " in r.stdout
+
+
 def test_training_runs_without_gl_and_says_so_once(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "disable"}  # what vcep_mj chooses where libEGL is missing
     args = [
