@@ -108,7 +108,7 @@ class PathPlanningEnv(gym.Env):
     `(1,)` or `()`, or anything but real numbers (a string, bool, complex, None) raise `ValueError`.
 
     ## Observation Space
-    `Box(float32, (n_rays + 3 [+ 1],))`; with the defaults (`PathPlanning-v0`, the paper) `(6,)`:
+    `Box(float32, (n_rays + 3 [+ 1] [+ 2],))`; with the defaults (`PathPlanning-v0`, the paper) `(6,)`:
 
     | index | observation                                | min | max | unit                          |
     |-------|--------------------------------------------|-----|-----|-------------------------------|
