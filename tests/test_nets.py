@@ -62,23 +62,32 @@ def test_adam_matches_torch_optim(fused):
     torch.testing.assert_close(ours, ref.detach(), rtol=1e-5, atol=1e-6)
 
 
+def _actors_with_adam(k: int):
+    """K stacked 64-64 actors with one Adam for all rows, and each row alone with its own Adam."""
+    net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in range(k)], tanh_output=True)
+    alone = [net.select(torch.tensor([i])) for i in range(k)]
+    return net, Adam(net.flat, lr=1e-3), alone, [Adam(a.flat, lr=1e-3) for a in alone]
+
+
+def _step_stacked_and_alone(net, stacked, alone, alone_opts, grad) -> None:
+    """One Adam step of the stacked rows on `grad`, and of each row alone on its own copy."""
+    stacked.step(net.flat, grad)
+    for k, (a, opt) in enumerate(zip(alone, alone_opts, strict=True)):
+        opt.step(a.flat, grad[k : k + 1].clone())
+
+
 def test_one_adam_call_for_all_rows_rounds_as_each_row_alone():
     if not FAST_PATH_AVAILABLE:
         pytest.skip("this torch lacks torch._fused_adam_")
     # Rows padded to ROW_ALIGN floats: the stacked call and K calls on single rows agree bit for bit,
     # for a row length (4673: DDPG's 64-64 actor) that is no multiple of any SIMD width.
-    net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in range(5)], tanh_output=True)
+    net, stacked, alone, alone_opts = _actors_with_adam(5)
     assert net.n_params == 4673 and net.flat.shape == (5, padded_width(4673)) and net.flat.shape[1] % ROW_ALIGN == 0
-    stacked = Adam(net.flat, lr=1e-3)
-    alone = [net.select(torch.tensor([k])) for k in range(5)]
-    alone_opts = [Adam(a.flat, lr=1e-3) for a in alone]
     gen = torch.Generator().manual_seed(1)
     for _ in range(5):
         grad = torch.zeros_like(net.flat)
         grad[:, : net.n_params] = torch.randn(5, net.n_params, generator=gen)
-        stacked.step(net.flat, grad)
-        for k, (a, opt) in enumerate(zip(alone, alone_opts, strict=True)):
-            opt.step(a.flat, grad[k : k + 1].clone())
+        _step_stacked_and_alone(net, stacked, alone, alone_opts, grad)
     for k, a in enumerate(alone):
         assert torch.equal(net.flat[k], a.flat[0]) and torch.equal(stacked.v[k], alone_opts[k].v[0])
     assert not net.flat[:, net.n_params :].any()  # the padding stays zero
@@ -90,12 +99,9 @@ def test_adam_rows_at_different_step_counts_match_each_row_alone_with_reused_buf
     # the learner passes the same buffers (filled in place), and rebuilds for a new grad buffer.
     if not FAST_PATH_AVAILABLE:
         pytest.skip("this torch lacks torch._fused_adam_")
-    net = StackedMLP([6, 64, 64, 1], [torch.Generator().manual_seed(s) for s in range(3)], tanh_output=True)
-    stacked = Adam(net.flat, lr=1e-3)
+    net, stacked, alone, alone_opts = _actors_with_adam(3)
     stacked.set_row(1, torch.zeros(0), torch.zeros(0), 7)  # row 1 is 7 steps ahead
     assert not stacked._one_call
-    alone = [net.select(torch.tensor([k])) for k in range(3)]
-    alone_opts = [Adam(a.flat, lr=1e-3) for a in alone]
     alone_opts[1].set_row(0, torch.zeros(0), torch.zeros(0), 7)
     gen = torch.Generator().manual_seed(2)
     grad = torch.zeros_like(net.flat)
@@ -103,9 +109,7 @@ def test_adam_rows_at_different_step_counts_match_each_row_alone_with_reused_buf
         if i == 3:
             grad = torch.zeros_like(net.flat)  # a new buffer: the kept views must not be used
         grad[:, : net.n_params] = torch.randn(3, net.n_params, generator=gen)
-        stacked.step(net.flat, grad)
-        for k, (a, opt) in enumerate(zip(alone, alone_opts, strict=True)):
-            opt.step(a.flat, grad[k : k + 1].clone())
+        _step_stacked_and_alone(net, stacked, alone, alone_opts, grad)
     for k, a in enumerate(alone):
         assert torch.equal(net.flat[k], a.flat[0]) and torch.equal(stacked.m[k], alone_opts[k].m[0])
     assert stacked.steps.tolist() == [6.0, 13.0, 6.0]
