@@ -91,6 +91,11 @@ def main() -> int:
     p.add_argument("--address", default=None, help="Ray head address (with --backend ray)")
     p.add_argument("--bootstrap-reps", type=int, default=2000)
     p.add_argument("--report-only", action="store_true", help="run nothing; report the jobs already done")
+    p.add_argument(
+        "--no-references",
+        action="store_true",
+        help="train the study's jobs but no reference learner (SB3); report the reference runs already done",
+    )
     args = p.parse_args()
     try:
         study = load_study(args.study)
@@ -150,7 +155,7 @@ def main() -> int:
             overrides,
             code_fingerprint(),
             workers=workers if isinstance(workers, int) else 1,
-            run_missing=not args.report_only,
+            run_missing=not (args.report_only or args.no_references),
         )
     report = write_report(
         out,

@@ -393,6 +393,8 @@ def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
     env = {**os.environ, "MUJOCO_GL": "egl"}
     out = tmp_path / study
     cmd = [sys.executable, str(ROOT / "scripts" / "compare.py"), "--study", study, "--quick", "--out", str(out)]
+    if study == "generalise":
+        cmd.append("--no-references")  # the jobs train, the reference does not (tuned trains its one)
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     report = (out / "results.md").read_text()
@@ -404,6 +406,8 @@ def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
         assert "## Reference learners" in report  # SB3 rows, or the note that it is not installed
     if study == "generalise":
         assert "## Training layout" not in report and "heldout_cluttered" in report
+        assert not list((out / "jobs").glob("ref_*.json"))
+        assert "reference runs not run yet" in report or "not installed" in report
 
 
 def test_every_committed_sweep_job_matches_its_sweeps_definition():
