@@ -177,6 +177,7 @@ def main() -> int:
         title=study.description or study.name,
         references=references,
         reference_note=reference_note,
+        preset=study.preset,
     )
     print(report)
     if args.report:

@@ -7,7 +7,7 @@ import io
 
 import numpy as np
 
-from vcep_mj.study.report import csv_text, tables, training_reward, training_table, verdict, wall_table
+from vcep_mj.study.report import csv_text, learner_line, tables, training_reward, training_table, verdict, wall_table
 
 METRICS = ("success_rate", "return", "collisions", "spl")
 
@@ -56,13 +56,23 @@ def test_tables_give_the_iqm_of_known_scores_and_the_baseline_row():
     data = _data(0.0)
     constant = _evals([3.0] * 8)
     data["nature/10"]["evals"] = constant
-    rows, lines = tables(data, ["nature", "other", "vcep"], [10], ("default",), reps=200, baseline=_evals([1.0] * 4))
+    rows, lines = tables(
+        data,
+        ["nature", "other", "vcep"],
+        [10],
+        ("default",),
+        reps=200,
+        baselines={"scripted_baseline": _evals([1.0] * 4), "scripted_baseline_path": _evals([2.0] * 3)},
+    )
     by_variant = {r["variant"]: r for r in rows}
     assert by_variant["scripted_baseline"]["return"] == 1.0 and by_variant["scripted_baseline"]["seeds"] == 4
+    assert by_variant["scripted_baseline_path"]["return"] == 2.0 and by_variant["scripted_baseline_path"]["seeds"] == 3
+    assert lines[2].startswith("| scripted baseline | (none) | 4 |")
+    assert lines[3].startswith("| scripted baseline, path bearing | (none) | 3 |")
     assert by_variant["nature"]["return"] == 3.0 and by_variant["nature"]["return_lo"] == 3.0
     assert "p_vcep_better" in by_variant["nature"] and "p_vcep_better" not in by_variant["vcep"]
     assert lines[0].startswith("| variant | budget | seeds | success_rate | return")
-    assert len(lines) == 2 + 1 + 3  # header, rule, baseline, three variants
+    assert len(lines) == 2 + 2 + 3  # header, rule, two baselines, three variants
     columns, md = training_table(data, ["nature", "vcep"], [10], reps=200)
     assert set(columns) == {("nature", 10), ("vcep", 10)} and len(md) == 4
 
@@ -115,3 +125,14 @@ def test_steady_scores_are_the_tail_mean_and_the_area_under_the_success_curve():
     last, auc = steady_scores(data, "vcep/100", 100)
     assert last.shape == (1, 1) and last[0, 0] == 0.75  # (0.5 + 1.0) / 2; the seed without a curve is left out
     assert auc[0, 0] == sum(curve.values()) / 10
+
+
+def test_the_learner_line_says_what_the_learner_sees_and_is():
+    from vcep_mj.config import build_config
+
+    tuned = learner_line(build_config("tuned").to_dict(), "tuned")
+    assert "preset `tuned`" in tuned and "9 rays over +-90 degrees" in tuned and "the previous action" in tuned
+    assert "shortest-path bearing" in tuned and "progress reward `geodesic`" in tuned and "gamma 0.99" in tuned
+    paper = learner_line(build_config("paper").to_dict(), "paper")
+    assert "3 rays over +-45 degrees" in paper and "bearing (" not in paper and "previous action" not in paper
+    assert "gamma 0.9;" in paper or "gamma 0.9," in paper

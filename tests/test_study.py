@@ -404,6 +404,8 @@ def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
         assert (out / "capacity_sweep_12.png").stat().st_size > 0
     if study in ("tuned", "generalise"):
         assert "## Reference learners" in report  # SB3 rows, or the note that it is not installed
+    # Every shipped study but `paper` takes the tuned preset, told the path: so are the second rules.
+    assert "- Learner: preset `tuned`" in report and "| scripted baseline, path bearing | (none) | 2 |" in report
     if study == "generalise":
         assert "## Training layout" not in report and "heldout_cluttered" in report
         assert not list((out / "jobs").glob("ref_*.json"))

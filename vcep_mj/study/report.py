@@ -230,14 +230,40 @@ def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int)
     return lines if len(lines) > 2 else []
 
 
-def baseline_evals(seeds: list[int], overrides: dict) -> list[dict]:
-    """The scripted baseline (the paper's rules) under the same evaluation protocol, per seed."""
-    from vcep_mj.baseline import SENSORS, ScriptedPolicy
+def learner_line(overrides: dict, preset: str | None = None) -> str:
+    """One line of the report: what every job's learner sees, earns and is (from its Config)."""
+    from vcep_mj.config import Config
+
+    c = Config.from_dict({**Config().to_dict(), **overrides})
+    sees = f"{c.n_rays} rays over +-{c.ray_angle_deg:g} degrees, the goal's distance and bearing"
+    sees += ", the previous action" if c.previous_action else ""
+    sees += ", the known map's shortest-path bearing (PathPlanning-v2's `path_guidance`)" if c.path_guidance else ""
+    sees += f", the last {c.history} frames" if c.history > 1 else ""
+    return (
+        f"- Learner: preset `{preset or 'none'}` with the study's overrides (every job's `Config` is in its "
+        f"job file): it sees {sees}; progress reward `{c.progress_metric}`; gamma {c.gamma:g}, networks "
+        f"{'-'.join(map(str, c.hidden_sizes))}, batch {c.batch_size}, learning rates {c.actor_lr:g} / "
+        f"{c.critic_lr:g}, tau {c.tau:g}"
+        + (
+            f", evaluations act with a Polyak average of the actor (tau {c.policy_average_tau:g})"
+            if c.policy_average_tau
+            else ""
+        )
+        + f"; replay C0 {c.buffer_c0} (the fixed capacity of nature), "
+        f"capacity gamma {c.capacity_gamma:g}; trained on `{c.layout}`."
+    )
+
+
+def baseline_evals(seeds: list[int], overrides: dict, guided: bool = False) -> list[dict]:
+    """The scripted baseline (the paper's rules; with `guided`, the same rules steering to the known
+    map's path bearing, `baseline.GUIDED_SENSORS`) under the same evaluation protocol, per seed."""
+    from vcep_mj.baseline import GUIDED_SENSORS, SENSORS, ScriptedPolicy
     from vcep_mj.config import Config
     from vcep_mj.training import evaluate, make_env
 
     cfg = Config.from_dict({**Config().to_dict(), **overrides})
-    envs = {layout: make_env(cfg, layout=layout, **SENSORS) for layout in cfg.eval_layouts}
+    sensors = GUIDED_SENSORS if guided else SENSORS
+    envs = {layout: make_env(cfg, layout=layout, **sensors) for layout in cfg.eval_layouts}
     out = []
     for seed in seeds:
         policy = ScriptedPolicy()
@@ -285,20 +311,34 @@ def training_table(data: dict, variants: list[str], budgets: list[int], reps: in
     return columns, lines
 
 
+BASELINE_LABELS = {
+    "scripted_baseline": "scripted baseline",
+    "scripted_baseline_path": "scripted baseline, path bearing",
+}
+"""The CSV name and the table label of each scripted baseline (`baseline_evals`)."""
+
+
 def tables(
-    data: dict, variants: list[str], budgets: list[int], layouts: tuple[str, ...], reps: int, baseline: list[dict]
+    data: dict,
+    variants: list[str],
+    budgets: list[int],
+    layouts: tuple[str, ...],
+    reps: int,
+    baselines: dict[str, list[dict]],
 ):
-    """Rows for the CSV and Markdown lines for one set of layouts."""
+    """Rows for the CSV and Markdown lines for one set of layouts; `baselines`: a scripted baseline's
+    evaluations per seed under its CSV name (`BASELINE_LABELS`)."""
     rows, lines = [], []
     head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | P(vcep > this), return |"
     lines += [head, "|" + "---|" * (len(METRICS) + 4)]
-    cells, row = [], {"variant": "scripted_baseline", "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
-    for metric in METRICS:
-        est, lo, hi = stratified_bootstrap_ci(score_matrix(baseline, layouts, metric), iqm, reps=reps)
-        row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
-        cells.append(fmt_ci(est, lo, hi))
-    lines.append(f"| scripted baseline | (none) | {len(baseline)} | " + " | ".join(cells) + " | |")
-    rows.append(row)
+    for name, baseline in baselines.items():
+        cells, row = [], {"variant": name, "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
+        for metric in METRICS:
+            est, lo, hi = stratified_bootstrap_ci(score_matrix(baseline, layouts, metric), iqm, reps=reps)
+            row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+            cells.append(fmt_ci(est, lo, hi))
+        lines.append(f"| {BASELINE_LABELS[name]} | (none) | {len(baseline)} | " + " | ".join(cells) + " | |")
+        rows.append(row)
     for b in budgets:
         vcep_return = score_matrix(data[f"vcep/{b}"]["evals"], layouts, "return") if "vcep" in variants else None
         for v in variants:
@@ -444,6 +484,7 @@ def write_report(
     title: str = "the paper's comparison",
     references: dict[str, list[dict]] | None = None,
     reference_note: str | None = None,
+    preset: str | None = None,
 ) -> str:
     """Figures, `results.csv` and `results.md` in the study folder `out` (and with `report_path`,
     the report and copies of its figures there too); returns the report's Markdown."""
@@ -460,12 +501,14 @@ def write_report(
     eval_layouts = tuple(overrides.get("eval_layouts", EVAL_LAYOUTS))
     trained_on = tuple(lay for lay in eval_layouts if lay == train_layout)
     held_out = tuple(lay for lay in eval_layouts if lay != train_layout)
-    baseline = baseline_evals(seeds, overrides)
-    rows_train, md_train = tables(data, variants, budgets, trained_on, reps, baseline) if trained_on else ([], [])
+    baselines = {"scripted_baseline": baseline_evals(seeds, overrides)}
+    if overrides.get("path_guidance"):  # the learner is told the path: so are these rules
+        baselines["scripted_baseline_path"] = baseline_evals(seeds, overrides, guided=True)
+    rows_train, md_train = tables(data, variants, budgets, trained_on, reps, baselines) if trained_on else ([], [])
     curve_columns, md_curve = training_table(data, variants, budgets, reps)
     for row in rows_train:
         row.update(curve_columns.get((row["variant"], row["budget"]), {}))
-    rows_held, md_held = tables(data, variants, budgets, held_out, reps, baseline)
+    rows_held, md_held = tables(data, variants, budgets, held_out, reps, baselines)
     atomic_write_text(out / "results.csv", csv_text(rows_train + rows_held))
 
     groups = result_groups(results)
@@ -492,7 +535,14 @@ def write_report(
         "Entries: interquartile mean over seeds [stratified-bootstrap 95% CI]; the last column is "
         "the probability that a vcep seed beats a seed of that variant on evaluation return. The "
         "scripted baseline (the paper's section II rules plus turning to the goal) runs the same "
-        "evaluation episodes.",
+        "evaluation episodes"
+        + (
+            "; so do the same rules turning to the path bearing instead (`baseline.GUIDED_SENSORS`), "
+            "which the learner is told too."
+            if "scripted_baseline_path" in baselines
+            else "."
+        ),
+        learner_line(overrides, preset),
         "",
     ]
     if errors:
