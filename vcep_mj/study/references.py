@@ -149,5 +149,8 @@ def reference_results(
             if (name, seed) in done:
                 out.setdefault(name, []).append({"seed": seed, **done[(name, seed)]})
     left = [f"{name} seed {seed}" for name, seed, _, _ in missing if (name, seed) not in done]
-    note = f"reference runs not run yet: {', '.join(left)} (a run of compare.py without --report-only trains them)."
+    note = (
+        f"reference runs not run yet: {', '.join(left)} "
+        "(a run of compare.py without --report-only or --no-references trains them)."
+    )
     return out, (note if left else None)
