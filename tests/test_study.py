@@ -140,7 +140,9 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     assert again.returncode == 0 and "8 jobs already done, 0 to run" in again.stdout
     # Only the invocation that computed jobs is recorded, and the second report still names it.
     assert len((out / "jobs" / "invocations.jsonl").read_text().splitlines()) == 1
-    assert "Computed by:" in (out / "results.md").read_text()
+    second = (out / "results.md").read_text()
+    assert "Computed by:" in second and "this invocation ran no job (it reports the stored ones" in second
+    assert "this invocation ran 8 jobs in" in report
 
 
 def test_ray_backend_equals_local_backend(tmp_path):

@@ -524,9 +524,15 @@ def write_report(
         f"- Study: variants {', '.join(variants)}; budgets {', '.join(map(str, budgets))} episodes; "
         f"seeds {seeds[0]}..{seeds[-1]}; {n_jobs} jobs, {n_episodes} training episodes "
         f"(prefix sharing: see `vcep_mj/study/plan.py`).",
-        f"- Wall time: this invocation ran {jobs_run} jobs in {wall / 60:.1f} min on "
-        f"{workers} workers, up to {group_size} seeds in lockstep per worker; "
-        f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
+        "- Wall time: "
+        + (
+            f"this invocation ran {jobs_run} jobs in {wall / 60:.1f} min on {workers} workers, up to "
+            f"{group_size} seeds in lockstep per worker; "
+            if jobs_run
+            else "this invocation ran no job (it reports the stored ones; the runs that computed them: "
+            "`Computed by`, below); "
+        )
+        + f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
         f"of worker time (per group {min(group_walls, default=0):.0f} to {max(group_walls, default=0):.0f} s), "
         f"{sum(group_walls) / 60 / (os.cpu_count() or 1):.1f} min on this machine's {os.cpu_count()} cores at best.",
         *invocation_lines(out / "jobs" / "invocations.jsonl"),
