@@ -135,4 +135,4 @@ def test_the_learner_line_says_what_the_learner_sees_and_is():
     assert "shortest-path bearing" in tuned and "progress reward `geodesic`" in tuned and "gamma 0.99" in tuned
     paper = learner_line(build_config("paper").to_dict(), "paper")
     assert "3 rays over +-45 degrees" in paper and "bearing (" not in paper and "previous action" not in paper
-    assert "gamma 0.9;" in paper or "gamma 0.9," in paper
+    assert "gamma 0.9, networks 64-64" in paper and "Polyak" not in paper and "Polyak" in tuned
