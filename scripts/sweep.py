@@ -8,6 +8,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep generalise5    # reward and memory on `random` (5 seeds), studies/sweep_generalise5
     python scripts/sweep.py --sweep world          # the random world itself (5 seeds), into studies/sweep_world
     python scripts/sweep.py --sweep guidance       # the known map's path bearing (5 seeds), studies/sweep_guidance
+    python scripts/sweep.py --sweep learner        # capacity, width of the preset (5 seeds), studies/sweep_learner
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -167,6 +168,24 @@ GUIDANCE = {
     "guided_geodesic": {"path_guidance": True, "progress_metric": "geodesic"},
 }
 
+# learner (session 11): the `tuned` preset as it is now (written out) misses the generalisation goal by a
+# little (suite 0.88-0.92 per seed, 3 of 5 seeds >= 0.90; docs/LEARNING.md), and two of its settings
+# were last chosen before the policy was told the path bearing: the replay capacity (100k, sweep
+# `generalise`, session 4) and the network width (64-64, sweep `tuning`, on `default`). The smaller
+# capacities are here because the `generalise` study (held-out suite, a measurement) scored its
+# small-buffer variants (2k to 6k transitions) at 0.93-0.99: that suggested the rows, it decides
+# nothing; the rule below, on the validation worlds only, does. Rule (written before it ran): `world`'s
+# validation worlds, `tuned` rerun beside on the same code; a row joins the preset if its final
+# validation success beats `tuned`'s by at least 0.03 (the validation is at 0.94: 0.05 would ask for
+# 0.99) without a lower AUC; of several, the highest final.
+LEARNER_BASE = {**WORLD_BASE, "path_guidance": True, "progress_metric": "geodesic"}
+LEARNER = {
+    "tuned": {},
+    "c0_4k": {"buffer_c0": 4000},  # the last ~7 episodes (about 600 steps each on `random`)
+    "c0_16k": {"buffer_c0": 16_000},  # the last ~27 episodes
+    "hidden128": {"hidden_sizes": [128, 128]},  # a 15-number observation, a world of many layouts
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -202,6 +221,9 @@ SWEEPS = {
     ),
     "guidance": Sweep(
         WORLD_BASE, GUIDANCE, 2000, 20, Path("studies/sweep_guidance"), "random", "random", 250, 5, WORLD_VALIDATION
+    ),
+    "learner": Sweep(
+        LEARNER_BASE, LEARNER, 2000, 20, Path("studies/sweep_learner"), "random", "random", 250, 5, WORLD_VALIDATION
     ),
 }
 
@@ -332,7 +354,8 @@ def main() -> int:
         "For `world` (written before it ran): a row's world replaces the preset's if its final validation success "
         "(the mean of its two shared validation worlds) beats `tuned`'s by at least 0.05 without a lower AUC; of "
         "several, the highest final. For `guidance` (written before it ran): `world`'s rule, with `tuned` rerun "
-        "beside the rows on the same code. "
+        "beside the rows on the same code. For `learner` (written before it ran): `guidance`'s, with a margin of 0.03 "
+        "instead of 0.05 (the validation success is at 0.94). "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
