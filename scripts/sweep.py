@@ -178,7 +178,7 @@ GUIDANCE = {
 # validation worlds, `tuned` rerun beside on the same code; a row joins the preset if its final
 # validation success beats `tuned`'s by at least 0.03 (the validation is at 0.94: 0.05 would ask for
 # 0.99) without a lower AUC; of several, the highest final.
-LEARNER_BASE = {**WORLD_BASE, "path_guidance": True, "progress_metric": "geodesic"}
+LEARNER_BASE = {**WORLD_BASE, **GUIDANCE["guided_geodesic"]}  # what `guidance` chose: the preset now
 LEARNER = {
     "tuned": {},
     "c0_4k": {"buffer_c0": 4000},  # the last ~7 episodes (about 600 steps each on `random`)
