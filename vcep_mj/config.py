@@ -30,7 +30,7 @@ from vcep_mj.buffer import (
 )
 from vcep_mj.env import MAX_HISTORY, PROGRESS_METRICS, check_collision_mode
 from vcep_mj.errors import ConfigError
-from vcep_mj.layouts import RandomLayoutSpec, resolve_layout_name
+from vcep_mj.layouts import RandomLayoutSpec, check_path_clearance, resolve_layout_name
 from vcep_mj.scene import MAX_RAY_ANGLE_DEG, MAX_RAYS
 
 NOISE_KINDS = ("gaussian", "ou")
@@ -98,6 +98,14 @@ class Config:
     progress_metric: str = "euclidean"
     """What the progress reward measures: euclidean (the straight goal distance, the paper) or geodesic
     (the path length around the boxes, `layouts.GeodesicField`: a detour toward a gap pays)."""
+    path_clearance_m: float = 0.0
+    """Soft clearance (m) of the known map's path, the bearing of `path_guidance` and the geodesic
+    progress: 0 (off, the plain shortest path, which passes 0.1 m from a box corner) or in (0.1, 1];
+    within it of a box or an arena wall a metre of path costs up to `1 + path_clearance_cost`, so the
+    path keeps away from boxes where there is room (`layouts.GeodesicField`)."""
+    path_clearance_cost: float = 1.0
+    """Extra cost of a metre of path at the 0.1 m hard margin, falling linearly to 0 at
+    `path_clearance_m`, >= 0."""
     random_boxes: tuple[int, ...] = RandomLayoutSpec.boxes
     """Random layouts: number of boxes, (min, max)."""
     random_box_half_m: tuple[float, ...] = RandomLayoutSpec.box_half_m
@@ -247,6 +255,7 @@ class Config:
         for name in ("previous_action", "path_guidance"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        check_path_clearance(self.path_clearance_m, self.path_clearance_cost)
         _real(self, "target_noise", 0.0, math.inf, open_low=False)
         _real(self, "target_noise_clip", 0.0, math.inf)
         _real(self, "policy_average_tau", 0.0, 1.0, open_low=False)

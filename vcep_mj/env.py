@@ -18,6 +18,7 @@ from vcep_mj.layouts import (
     Layout,
     RandomLayoutSpec,
     check_layout,
+    check_path_clearance,
     descent_bearing,
     has_turn_room,
     is_layout_file,
@@ -187,6 +188,10 @@ class PathPlanningEnv(gym.Env):
     | `start_noise_yaw_deg` | 0     | uniform start-yaw jitter (degrees) at reset, >= 0              |
     | `reward`        | defaults    | `RewardWeights`                                                |
     | `progress_metric` | `"euclidean"` | `"euclidean"` or `"geodesic"`: what the progress term measures |
+    | `path_clearance_m` | 0          | soft clearance (m) of the path (bearing and geodesic progress):  |
+    |                 |             | 0 (off) or in (0.1, 1]; within it of a box or wall, a metre of |
+    |                 |             | path costs more (`GeodesicField`), so the path keeps away      |
+    | `path_clearance_cost` | 1     | extra cost per metre at the hard 0.1 m margin, >= 0            |
     | `model_path`    | scene.xml   | MJCF scene; it must hold the robot, goal and sensors by name   |
     | `render_mode`   | None        | `"rgb_array"`                                                  |
     | `width/height`  | 320 x 240   | frame size in pixels                                           |
@@ -230,6 +235,8 @@ class PathPlanningEnv(gym.Env):
         random_spec: RandomLayoutSpec | dict[str, Any] | None = None,
         reward: RewardWeights | None = None,
         progress_metric: str = "euclidean",
+        path_clearance_m: float = 0.0,
+        path_clearance_cost: float = 1.0,
         model_path: str | Path | None = None,
         render_mode: str | None = None,
         width: int = 320,
@@ -274,6 +281,9 @@ class PathPlanningEnv(gym.Env):
         self.start_noise_yaw = math.radians(start_noise_yaw_deg)
         self.weights = reward or RewardWeights()
         self.progress_metric = progress_metric
+        check_path_clearance(path_clearance_m, path_clearance_cost)
+        self.path_clearance_m = float(path_clearance_m)
+        self.path_clearance_cost = float(path_clearance_cost)
         self._field: GeodesicField | None = None  # geodesic progress or path guidance: per layout
         if isinstance(random_spec, dict):
             random_spec = RandomLayoutSpec(
@@ -372,7 +382,12 @@ class PathPlanningEnv(gym.Env):
         if (self.progress_metric == "geodesic" or self.path_guidance) and (
             self._field is None or (layout.boxes, layout.goal) != (self.layout.boxes, self.layout.goal)
         ):
-            self._field = GeodesicField.of(layout, self.arena_half_m)
+            self._field = GeodesicField.of(
+                layout,
+                self.arena_half_m,
+                path_clearance_m=self.path_clearance_m,
+                path_clearance_cost=self.path_clearance_cost,
+            )
         self.layout = layout
         self.scene.model.site_pos[self.scene.goal_site, :2] = layout.goal
 

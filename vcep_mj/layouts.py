@@ -297,14 +297,22 @@ def _goal_field(
     return field
 
 
-def _dijkstra(blocked: np.ndarray, source: tuple[int, int], target: tuple[int, int] | None = None) -> np.ndarray:
+def _dijkstra(
+    blocked: np.ndarray,
+    source: tuple[int, int],
+    target: tuple[int, int] | None = None,
+    weight: np.ndarray | None = None,
+) -> np.ndarray:
     """Grid distances (in cells) from `source` on the 8-connected free cells; with `target`, it stops
-    once the target's distance is final (the rest of the array is then partial)."""
+    once the target's distance is final (the rest of the array is then partial). With `weight` (a
+    cost per unit length for every cell, >= 1), a step between two cells costs its length times the
+    mean of their weights."""
     n = blocked.shape[0]
     dist = np.full(blocked.shape, np.inf)
     dist[source] = 0.0
     heap = [(0.0, source)]
     steps = [(dx, dy, math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+    w = None if weight is None else weight.tolist()
     while heap:
         d, (i, j) = heapq.heappop(heap)
         if (i, j) == target:
@@ -313,9 +321,24 @@ def _dijkstra(blocked: np.ndarray, source: tuple[int, int], target: tuple[int, i
             continue
         for dx, dy, cost in steps:
             a, b = i + dx, j + dy
-            if 0 <= a < n and 0 <= b < n and not blocked[a, b] and d + cost < dist[a, b]:
-                dist[a, b] = d + cost
-                heapq.heappush(heap, (d + cost, (a, b)))
+            if 0 <= a < n and 0 <= b < n and not blocked[a, b]:
+                if w is not None:
+                    cost = cost * 0.5 * (w[i][j] + w[a][b])
+                if d + cost < dist[a, b]:
+                    dist[a, b] = d + cost
+                    heapq.heappush(heap, (d + cost, (a, b)))
+    return dist
+
+
+def obstacle_distance(layout: Layout, arena_half_m: float, xy: np.ndarray) -> np.ndarray:
+    """Distance (m) from the points `xy` `(..., 2)` to the nearest box surface or arena wall (0 inside
+    a box), `(...)`."""
+    x, y = xy[..., 0], xy[..., 1]
+    dist = np.maximum(arena_half_m - np.maximum(np.abs(x), np.abs(y)), 0.0)
+    for b in layout.boxes:
+        dx = np.maximum(np.abs(x - b.x) - b.half_x, 0.0)
+        dy = np.maximum(np.abs(y - b.y) - b.half_y, 0.0)
+        dist = np.minimum(dist, np.hypot(dx, dy))
     return dist
 
 
@@ -325,6 +348,26 @@ GEODESIC_CLEARANCE_M = 0.1
 """Inflation (m) of the boxes in `GeodesicField`: below the robot's clearance, so every gap that the
 free-path check (0.15 m on a 0.05 m grid) lets through stays open on the coarser grid, and above
 half a cell, so that no 0.1 m wall falls between cell centres."""
+MAX_PATH_CLEARANCE_M = 1.0
+"""Largest soft clearance (m) of `GeodesicField.of` (`path_clearance_m`)."""
+
+
+def check_path_clearance(
+    path_clearance_m: float, path_clearance_cost: float, clearance_m: float = GEODESIC_CLEARANCE_M
+) -> None:
+    """Raise ValueError unless `path_clearance_m` is 0 (off) or in (`clearance_m`,
+    `MAX_PATH_CLEARANCE_M`] and `path_clearance_cost` is a finite number >= 0."""
+    r = path_clearance_m
+    if not (_is_number(r) and (r == 0 or clearance_m < r <= MAX_PATH_CLEARANCE_M)):
+        raise ValueError(
+            f"path_clearance_m must be 0 (off) or in ({clearance_m:g}, {MAX_PATH_CLEARANCE_M:g}] m, got {r!r}"
+        )
+    if not (_is_number(path_clearance_cost) and math.isfinite(path_clearance_cost) and path_clearance_cost >= 0):
+        raise ValueError(f"path_clearance_cost must be a finite number >= 0, got {path_clearance_cost!r}")
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -338,6 +381,14 @@ class GeodesicField:
     nearest reachable cell centre plus the straight distance to it, so the field is finite and
     continuous where the robot can be, and a wall's two sides never mix. `at` interpolates
     bilinearly between cell centres. Building one takes ~7 ms (this project's machine).
+
+    With a soft clearance `path_clearance_m` > `GEODESIC_CLEARANCE_M` (0: none), a metre of path
+    costs more near the boxes and the arena walls: `1 + path_clearance_cost * ramp` per metre, with
+    `ramp` falling linearly from 1 at `GEODESIC_CLEARANCE_M` from the nearest surface to 0 at
+    `path_clearance_m` (`obstacle_distance`). The field is then that cost to the goal (in metres of
+    open floor), and its descent (`descent_bearing`) leads around a box corner with room to spare
+    where there is room, and still through any gap the hard inflation leaves open. At 0 it is the
+    plain path length, computed as before.
 
     `of` raises `ValueError` if the goal's own cell is blocked, which no layout that passes
     `check_layout` can make: its goal is at least `ROBOT_CLEARANCE_M` (0.15 m) from every box and
@@ -356,7 +407,10 @@ class GeodesicField:
         arena_half_m: float,
         clearance_m: float = GEODESIC_CLEARANCE_M,
         res_m: float = GEODESIC_RESOLUTION_M,
+        path_clearance_m: float = 0.0,
+        path_clearance_cost: float = 1.0,
     ) -> GeodesicField:
+        check_path_clearance(path_clearance_m, path_clearance_cost, clearance_m)
         blocked, centres = occupancy_grid(layout, arena_half_m, clearance_m, res_m)
         n = blocked.shape[0]
         goal = (_cell(layout.goal[0], arena_half_m, res_m, n), _cell(layout.goal[1], arena_half_m, res_m, n))
@@ -364,7 +418,13 @@ class GeodesicField:
             raise ValueError(
                 f"the goal {layout.goal} of layout {layout.name!r} is inside a box grown by {clearance_m} m"
             )
-        values = _dijkstra(blocked, goal) * res_m
+        weight = None
+        if path_clearance_m > 0:
+            xs, ys = np.meshgrid(centres, centres, indexing="ij")
+            gap = obstacle_distance(layout, arena_half_m, np.stack([xs, ys], axis=-1))
+            ramp = np.clip((path_clearance_m - gap) / (path_clearance_m - clearance_m), 0.0, 1.0)
+            weight = 1.0 + path_clearance_cost * ramp
+        values = _dijkstra(blocked, goal, weight=weight) * res_m
         known = np.isfinite(values)
         if not known.all():
             xs, ys = np.meshgrid(centres, centres, indexing="ij")

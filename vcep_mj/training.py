@@ -48,6 +48,8 @@ def env_args(cfg: Config) -> dict[str, Any]:
         "path_guidance": cfg.path_guidance,
         "history": cfg.history,
         "progress_metric": cfg.progress_metric,
+        "path_clearance_m": cfg.path_clearance_m,
+        "path_clearance_cost": cfg.path_clearance_cost,
     }
 
 
