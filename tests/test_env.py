@@ -18,7 +18,9 @@ from vcep_mj.layouts import (
     Box,
     GeodesicField,
     Layout,
+    descent_bearing,
     has_free_path,
+    obstacle_distance,
     shortest_path_length,
 )
 
@@ -345,6 +347,53 @@ def test_geodesic_progress_pays_the_detour_that_the_straight_distance_charges():
     # Straight: from 1.89 m to 2.56 m from the goal; around the wall: about 1 m nearer.
     assert progress["euclidean"] == pytest.approx(-5.0 * (math.hypot(2.0, 1.6) - math.hypot(1.0, 1.6)), abs=0.2)
     assert progress["geodesic"] == pytest.approx(5.0 * 1.0, abs=0.6)
+
+
+def _trace_path_bearing(field: GeodesicField, layout: Layout, step_m: float = 0.02) -> tuple[float, bool]:
+    """Follow the field's descent from the start in steps of `step_m`: (least distance to a box or
+    the arena wall on the way, whether it reached the goal's 0.25 m)."""
+    point, least = np.array(layout.start[:2], dtype=float), math.inf
+    for _ in range(1000):
+        sin, cos, _ = descent_bearing(
+            field.values[None], field.origin_m, field.res_m, point[None], np.eye(2).reshape(1, 4)
+        )
+        point = point + step_m * np.array([cos[0], sin[0]])
+        least = min(least, float(obstacle_distance(layout, 2.5, point)))
+        if math.dist(point, layout.goal) < 0.25:
+            return least, True
+    return least, False
+
+
+def test_a_soft_path_clearance_keeps_the_path_away_from_a_box_corner():
+    # A box on the diagonal between start and goal: the plain shortest path grazes its corner (within
+    # the field's hard 0.1 m margin, where the robot's side rays read below d_min); with a soft
+    # clearance it keeps most of that clearance from the corner, where the arena has room.
+    layout = Layout((Box(0.0, 0.0, 0.4, 0.4),), (-2.0, -2.0, 0.0), (2.0, 2.0), "corner_test")
+    least = {}
+    for clearance in (0.0, 0.3, 0.5):
+        least[clearance], reached = _trace_path_bearing(
+            GeodesicField.of(layout, 2.5, path_clearance_m=clearance), layout
+        )
+        assert reached, clearance
+    assert least[0.0] < 0.1 and least[0.3] > 0.2 and least[0.5] > 0.35
+
+
+def test_a_soft_path_clearance_keeps_a_narrow_gap_open():
+    # A wall from the arena's west side to x = 2.0: the only way is the 0.5 m gap at its east end,
+    # inside a 0.5 m clearance everywhere; the path still takes it, through its middle.
+    layout = Layout((Box(-0.25, 0.0, 2.25, 0.05),), (-1.0, -1.0, 0.0), (-1.0, 1.0), "narrow_gap_test")
+    least, reached = _trace_path_bearing(GeodesicField.of(layout, 2.5, path_clearance_m=0.5), layout)
+    assert reached and least > 0.15
+    env = PathPlanningEnv(layout=layout, path_guidance=True, path_clearance_m=0.5, path_clearance_cost=2.0)
+    env.reset(seed=0)
+    assert (
+        env._field is not None
+        and env._field.at(np.array([[-1.0, -1.0]]))[0] > GeodesicField.of(layout, 2.5).at(np.array([[-1.0, -1.0]]))[0]
+    )
+    with pytest.raises(ValueError, match=r"path_clearance_m must be 0 \(off\) or in \(0.1, 1\] m, got 0.05"):
+        PathPlanningEnv(path_clearance_m=0.05)
+    with pytest.raises(ValueError, match="path_clearance_cost must be a finite number >= 0, got nan"):
+        PathPlanningEnv(path_clearance_m=0.3, path_clearance_cost=float("nan"))
 
 
 def test_collision_terminates_when_configured():

@@ -257,6 +257,8 @@ def test_a_checkpoint_with_the_marker_but_bad_content_is_a_one_line_error(tmp_pa
         (["--other-capacity-factor", "0.5"], "other_capacity_factor"),
         (["--other-capacity-factor", "nan"], "other_capacity_factor"),
         (["--other-batch-factor", "nan"], "other_batch_factor"),
+        (["--path-clearance-m", "0.05"], "path_clearance_m must be 0 (off) or in (0.1, 1] m, got 0.05"),
+        (["--path-clearance-cost", "-1"], "path_clearance_cost must be a finite number >= 0, got -1.0"),
         (["--seed", "-1"], "seed"),
         (["--seed", str(2**64 + 1)], "seed"),
         (["--hidden-sizes", "10000000", "10000000"], "hidden_sizes"),
