@@ -10,6 +10,7 @@ lockstep, on the training layout only (held-out layouts are never used to choose
     python scripts/sweep.py --sweep guidance       # the known map's path bearing (5 seeds), studies/sweep_guidance
     python scripts/sweep.py --sweep learner        # capacity, width of the preset (5 seeds), studies/sweep_learner
     python scripts/sweep.py --sweep clearance      # a path kept clear of the boxes (5 seeds), studies/sweep_clearance
+    python scripts/sweep.py --sweep clearance_suite  # the same, with a validation world like the suite's, 5 seeds
     python scripts/sweep.py --seeds 2 --episodes 200 --out studies/sweep_small
 
 `tuning` (around the paper's learner with gamma 0.99 and a 100k buffer, 400 episodes, 10 evaluation
@@ -34,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from make_heldout import HELDOUT_SPEC  # scripts/: the held-out suite's distribution
 
 from vcep_mj.cli import ArgumentParser
 from vcep_mj.study.sweep import (
@@ -205,6 +207,31 @@ CLEARANCE = {
     "clear05": {"path_clearance_m": 0.5},
 }
 
+# clearance_suite (session 12, after `clearance`): both clearance rows came out better than `tuned` in
+# final validation (+0.020, +0.015) and AUC (+0.026, +0.021), short of the rule's +0.03, with the
+# validation at 0.95-0.96 on the one world and 0.92-0.95 on the other: near their ceiling, these two
+# worlds can hardly tell rows apart any more. So a third validation world is added, drawn like the
+# held-out suite's generated layouts (`make_heldout.HELDOUT_SPEC`: more and larger boxes, one or two
+# long walls, the line blocked in 80%), with turn room, from the evaluation seed stream: fresh layouts
+# of the suite's distribution, never the suite's own (those come from `make_heldout.HELDOUT_SEED`).
+# `tuned` and the better clearance row (0.3 m, by final and AUC) train again, step for step as in
+# `clearance` (evaluations do not touch training), validated on all three worlds. Rule (written before
+# it ran): `clear03` joins the preset if its final validation success, the mean of the three worlds,
+# beats `tuned`'s by at least 0.03 without a lower AUC.
+SUITE_LIKE_WORLD = {
+    **TUNED_WORLD,
+    "random_boxes": list(HELDOUT_SPEC.boxes),
+    "random_box_half_m": list(HELDOUT_SPEC.box_half_m),
+    "random_walls": list(HELDOUT_SPEC.walls),
+    "random_wall_length_m": list(HELDOUT_SPEC.wall_length_m),
+    "random_blocked_share": HELDOUT_SPEC.blocked_share,
+    "random_heading": HELDOUT_SPEC.random_heading,
+    "random_min_start_goal_m": HELDOUT_SPEC.min_start_goal_m,
+    "random_blocked_by_wall_share": HELDOUT_SPEC.blocked_by_wall_share,
+}
+SUITE_VALIDATION = {**WORLD_VALIDATION, "val_suite_like": SUITE_LIKE_WORLD}
+CLEARANCE_SUITE = {"tuned": {}, "clear03": CLEARANCE["clear03"]}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -246,6 +273,18 @@ SWEEPS = {
     ),
     "clearance": Sweep(
         LEARNER_BASE, CLEARANCE, 2000, 20, Path("studies/sweep_clearance"), "random", "random", 250, 5, WORLD_VALIDATION
+    ),
+    "clearance_suite": Sweep(
+        LEARNER_BASE,
+        CLEARANCE_SUITE,
+        2000,
+        20,
+        Path("studies/sweep_clearance_suite"),
+        "random",
+        "random",
+        250,
+        5,
+        SUITE_VALIDATION,
     ),
 }
 
@@ -378,6 +417,7 @@ def main() -> int:
         "several, the highest final. For `guidance` (written before it ran): `world`'s rule, with `tuned` rerun "
         "beside the rows on the same code. For `learner` (written before it ran): `guidance`'s, with a margin of 0.03 "
         "instead of 0.05 (the validation success is at 0.94). For `clearance` (written before it ran): `learner`'s. "
+        "For `clearance_suite` (written before it ran): `learner`'s, the score the mean of three validation worlds. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
