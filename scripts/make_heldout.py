@@ -23,20 +23,11 @@ import numpy as np
 
 from vcep_mj.cli import ArgumentParser
 from vcep_mj.fileio import atomic_write_json
-from vcep_mj.layouts import LAYOUTS_DIR, Box, Layout, RandomLayoutSpec, check_layout, random_layout
+from vcep_mj.layouts import HELDOUT_SEED, HELDOUT_SPEC, LAYOUTS_DIR, Box, Layout, check_layout, random_layout
 from vcep_mj.planner import solvable
 
 ARENA_HALF_M = 2.5
-HELDOUT_SEED = 20261213
 HELDOUT_DRAWN = 20
-HELDOUT_SPEC = RandomLayoutSpec(
-    boxes=(4, 8),
-    box_half_m=(0.15, 0.6),
-    walls=(1, 2),
-    wall_length_m=(1.5, 3.5),
-    blocked_share=0.8,
-    random_heading=True,
-)
 HAND_MADE = [
     Layout(  # the goal in a pocket open only at its top left: the straight line hits its walls
         (Box(1.1, 1.4, 0.1, 0.5), Box(1.8, 0.85, 0.7, 0.1), Box(-0.6, -0.4, 0.4, 0.3)),

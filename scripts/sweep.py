@@ -35,9 +35,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from make_heldout import HELDOUT_SPEC  # scripts/: the held-out suite's distribution
 
 from vcep_mj.cli import ArgumentParser
+from vcep_mj.layouts import HELDOUT_SPEC
 from vcep_mj.study.sweep import (
     TUNED_3_RAYS,
     SweepJob,
@@ -211,9 +211,9 @@ CLEARANCE = {
 # final validation (+0.020, +0.015) and AUC (+0.026, +0.021), short of the rule's +0.03, with the
 # validation at 0.95-0.96 on the one world and 0.92-0.95 on the other: near their ceiling, these two
 # worlds can hardly tell rows apart any more. So a third validation world is added, drawn like the
-# held-out suite's generated layouts (`make_heldout.HELDOUT_SPEC`: more and larger boxes, one or two
+# held-out suite's generated layouts (`layouts.HELDOUT_SPEC`: more and larger boxes, one or two
 # long walls, the line blocked in 80%), with turn room, from the evaluation seed stream: fresh layouts
-# of the suite's distribution, never the suite's own (those come from `make_heldout.HELDOUT_SEED`).
+# of the suite's distribution, never the suite's own (those come from `layouts.HELDOUT_SEED`).
 # `tuned` and the better clearance row (0.3 m, by final and AUC) train again, step for step as in
 # `clearance` (evaluations do not touch training), validated on all three worlds. Rule (written before
 # it ran): `clear03` joins the preset if its final validation success, the mean of the three worlds,

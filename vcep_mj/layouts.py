@@ -568,6 +568,21 @@ class RandomLayoutSpec:
             raise ValueError(f"random layout min_start_goal_m must be in [0, 6], got {self.min_start_goal_m!r}")
 
 
+HELDOUT_SEED = 20261213
+"""Seed of the held-out suite's drawn layouts (`SeedSequence(HELDOUT_SEED)`; training draws from
+`SeedSequence([run seed, episode, 0])`): `scripts/make_heldout.py` writes them to `LAYOUTS_DIR`."""
+HELDOUT_SPEC = RandomLayoutSpec(
+    boxes=(4, 8),
+    box_half_m=(0.15, 0.6),
+    walls=(1, 2),
+    wall_length_m=(1.5, 3.5),
+    blocked_share=0.8,
+    random_heading=True,
+)
+"""The distribution of the held-out suite's drawn layouts, wider than the training world's: more and
+larger boxes, long walls, the straight line mostly blocked, any start heading."""
+
+
 def segment_blocked(layout: Layout, margin: float = 0.0) -> bool:
     """Whether the straight start-goal segment crosses a box (grown by `margin`)."""
     (sx, sy), (gx, gy) = layout.start[:2], layout.goal
