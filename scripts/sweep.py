@@ -233,7 +233,7 @@ SUITE_LIKE_WORLD = {
 SUITE_VALIDATION = {**WORLD_VALIDATION, "val_suite_like": SUITE_LIKE_WORLD}
 CLEARANCE_SUITE = {"tuned": {}, "clear03": CLEARANCE["clear03"]}
 
-# clearance_replicate (written in session 12, before it ran; not run yet): `clearance_suite` again on
+# clearance_replicate (written in session 12, before it ran): `clearance_suite` again on
 # five fresh seeds (5 to 9, never trained before), to see whether its +0.022 holds on new data
 # rather than asking one more time for a margin it fell short of. Rule (written before it ran):
 # `clear03` joins the preset if, on seeds 5-9, its final validation success (the mean of the three
@@ -295,20 +295,10 @@ SWEEPS = {
         5,
         SUITE_VALIDATION,
     ),
-    "clearance_replicate": Sweep(
-        LEARNER_BASE,
-        CLEARANCE_SUITE,
-        2000,
-        20,
-        Path("studies/sweep_clearance_replicate"),
-        "random",
-        "random",
-        250,
-        5,
-        SUITE_VALIDATION,
-        first_seed=5,
-    ),
 }
+SWEEPS["clearance_replicate"] = dataclasses.replace(
+    SWEEPS["clearance_suite"], out=Path("studies/sweep_clearance_replicate"), first_seed=5
+)
 
 
 def sweep_jobs(

@@ -22,6 +22,7 @@ from vcep_mj.layouts import (
     descent_bearing,
     has_turn_room,
     is_layout_file,
+    is_real_number,
     random_layout,
     resolve_layout_name,
 )
@@ -59,10 +60,6 @@ PROGRESS_METRICS = ("euclidean", "geodesic")
 around the boxes (`layouts.GeodesicField`), which pays a detour that the straight distance charges."""
 
 
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-
-
 def check_collision_mode(mode: str) -> None:
     """ValueError unless `mode` is one of COLLISION_MODES."""
     if mode not in COLLISION_MODES:
@@ -85,7 +82,7 @@ class RewardWeights:
     def __post_init__(self) -> None:
         for name in ("progress", "goal_bonus", "collision_penalty", "step_cost"):
             value = getattr(self, name)
-            if not (_is_real(value) and math.isfinite(value)):
+            if not (is_real_number(value) and math.isfinite(value)):
                 raise ValueError(f"reward weight {name} must be a finite number, got {value!r}")
 
 
@@ -249,7 +246,7 @@ class PathPlanningEnv(gym.Env):
             ("d_max", d_max),
             ("goal_radius", 1.0 if goal_radius is None else goal_radius),
         ):
-            if not (_is_real(value) and math.isfinite(value) and value > 0):
+            if not (is_real_number(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
         if not (math.isfinite(d_min) and d_min >= 0):
             raise ValueError(f"d_min must be a finite number >= 0, got {d_min!r}")

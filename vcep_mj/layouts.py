@@ -358,15 +358,16 @@ def check_path_clearance(
     """Raise ValueError unless `path_clearance_m` is 0 (off) or in (`clearance_m`,
     `MAX_PATH_CLEARANCE_M`] and `path_clearance_cost` is a finite number >= 0."""
     r = path_clearance_m
-    if not (_is_number(r) and (r == 0 or clearance_m < r <= MAX_PATH_CLEARANCE_M)):
+    if not (is_real_number(r) and (r == 0 or clearance_m < r <= MAX_PATH_CLEARANCE_M)):
         raise ValueError(
             f"path_clearance_m must be 0 (off) or in ({clearance_m:g}, {MAX_PATH_CLEARANCE_M:g}] m, got {r!r}"
         )
-    if not (_is_number(path_clearance_cost) and math.isfinite(path_clearance_cost) and path_clearance_cost >= 0):
+    if not (is_real_number(path_clearance_cost) and math.isfinite(path_clearance_cost) and path_clearance_cost >= 0):
         raise ValueError(f"path_clearance_cost must be a finite number >= 0, got {path_clearance_cost!r}")
 
 
-def _is_number(value: object) -> bool:
+def is_real_number(value: object) -> bool:
+    """A Python or NumPy int or float, not a bool (finiteness is the caller's check)."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
@@ -418,16 +419,15 @@ class GeodesicField:
             raise ValueError(
                 f"the goal {layout.goal} of layout {layout.name!r} is inside a box grown by {clearance_m} m"
             )
+        xs, ys = np.meshgrid(centres, centres, indexing="ij")
         weight = None
         if path_clearance_m > 0:
-            xs, ys = np.meshgrid(centres, centres, indexing="ij")
             gap = obstacle_distance(layout, arena_half_m, np.stack([xs, ys], axis=-1))
             ramp = np.clip((path_clearance_m - gap) / (path_clearance_m - clearance_m), 0.0, 1.0)
             weight = 1.0 + path_clearance_cost * ramp
         values = _dijkstra(blocked, goal, weight=weight) * res_m
         known = np.isfinite(values)
         if not known.all():
-            xs, ys = np.meshgrid(centres, centres, indexing="ij")
             # The nearest reachable centre of a blocked point lies on the rim of the reachable cells.
             padded = np.pad(~known, 1, constant_values=False)
             rim = known & (
