@@ -164,3 +164,23 @@ def test_the_index_flags_a_report_computed_under_other_code(tmp_path):
     assert f"computed under code {', '.join(sorted([old, today]))};" in sections["mixed"]
     assert "code that the report does not name" in sections["unnamed"]
     assert all("- vcep ties." in s for s in sections.values())
+
+
+def test_the_steadier_table_counts_the_seeds_that_never_learn():
+    from vcep_mj.study.report import steady_table, unlearned_seeds
+
+    budget = 100
+    learned = {e: 1.0 for e in range(10, 101, 10)}
+    never = {e: 0.0 for e in range(10, 101, 10)}
+    late_blip = {**never, 90: 0.05}  # one success in the last 20%: not "never"
+    curves = [learned, never, learned, late_blip, never]
+    data = {
+        "vcep/100": {
+            "evals": [{"seed": s} for s in range(5)],
+            "success_curve": curves,
+            "returns": np.zeros((5, budget)),
+        }
+    }
+    assert unlearned_seeds(data, "vcep/100", budget) == [1, 4]
+    row = [line for line in steady_table(data, ["vcep"], [budget], reps=200) if line.startswith("| DDPG-vcep")]
+    assert row and row[0].endswith("| 2 (seed 1, 4) |")

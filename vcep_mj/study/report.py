@@ -216,10 +216,13 @@ def reference_table(
 
 def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int) -> list[str]:
     """The steadier measures per variant and budget: success over the last 20% of the budget's
-    curve evaluations, and the area under the success curve (IQM over seeds, 95% CIs)."""
+    curve evaluations, and the area under the success curve (IQM over seeds, 95% CIs), and the
+    seeds that have not learned: success 0 in every evaluation of the last 20% (`unlearned_seeds`),
+    which an IQM drops with the worst quarter of the seeds."""
     lines = [
-        "| variant | budget | seeds | success, last 20% of training | area under the success curve |",
-        "|---|---|---|---|---|",
+        "| variant | budget | seeds | success, last 20% of training | area under the success curve "
+        "| seeds at 0 over the last 20% |",
+        "|---|---|---|---|---|---|",
     ]
     for b in budgets:
         for v in variants:
@@ -227,8 +230,22 @@ def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int)
             if not len(last):
                 continue
             cells = [fmt_ci(*stratified_bootstrap_ci(x, iqm, reps=reps)) for x in (last, auc)]
-            lines.append(f"| DDPG-{v} | {b} | {len(last)} | {cells[0]} | {cells[1]} |")
+            lost = unlearned_seeds(data, f"{v}/{b}", b)
+            named = f" (seed {', '.join(map(str, lost))})" if lost else ""
+            lines.append(f"| DDPG-{v} | {b} | {len(last)} | {cells[0]} | {cells[1]} | {len(lost)}{named} |")
     return lines if len(lines) > 2 else []
+
+
+def unlearned_seeds(data: dict, key: str, budget: int, tail: float = 0.2) -> list[int]:
+    """The seeds of `key` ("variant/budget") whose success on the training layout is 0 in every
+    curve evaluation of the last `tail` of the budget (as `steady_scores` picks them): they have
+    not learned, whatever an IQM over seeds says."""
+    out = []
+    for e, points in zip(data[key]["evals"], data[key]["success_curve"], strict=True):
+        if points:
+            tail_points = [v for ep, v in points.items() if ep > (1 - tail) * budget] or [points[max(points)]]
+            out += [e["seed"]] if max(tail_points) == 0 else []
+    return out
 
 
 def learner_line(overrides: dict, preset: str | None = None) -> str:
@@ -601,7 +618,8 @@ def write_report(
         lines += [
             "",
             "The steadier measure: success on the training layout over the last 20% of the budget (the mean "
-            "of the evaluations there), not one snapshot.",
+            "of the evaluations there), not one snapshot. A seed at 0 there has not learned; the IQM drops it "
+            "with the worst quarter of the seeds, so the steadier table below counts such seeds.",
             "",
         ]
         lines += verdict(data, budgets, lambda v, b: steady_scores(data, f"{v}/{b}", b)[0], reps) or none
