@@ -167,7 +167,8 @@ def test_the_index_flags_a_report_computed_under_other_code(tmp_path):
 
 
 def test_the_steadier_table_counts_the_seeds_that_never_learn():
-    from vcep_mj.study.report import steady_table, unlearned_seeds
+    from vcep_mj.study.report import steady_table
+    from vcep_mj.study.results import unlearned_seeds
 
     budget = 100
     learned = {e: 1.0 for e in range(10, 101, 10)}

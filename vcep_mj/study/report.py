@@ -22,7 +22,7 @@ import numpy as np
 
 from vcep_mj.fileio import append_line, atomic_write_text
 from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint, fixed_capacity
-from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix, steady_scores
+from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix, steady_scores, unlearned_seeds
 from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
 
 COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
@@ -234,18 +234,6 @@ def steady_table(data: dict, variants: list[str], budgets: list[int], reps: int)
             named = f" (seed {', '.join(map(str, lost))})" if lost else ""
             lines.append(f"| DDPG-{v} | {b} | {len(last)} | {cells[0]} | {cells[1]} | {len(lost)}{named} |")
     return lines if len(lines) > 2 else []
-
-
-def unlearned_seeds(data: dict, key: str, budget: int, tail: float = 0.2) -> list[int]:
-    """The seeds of `key` ("variant/budget") whose success on the training layout is 0 in every
-    curve evaluation of the last `tail` of the budget (as `steady_scores` picks them): they have
-    not learned, whatever an IQM over seeds says."""
-    out = []
-    for e, points in zip(data[key]["evals"], data[key]["success_curve"], strict=True):
-        if points:
-            tail_points = [v for ep, v in points.items() if ep > (1 - tail) * budget] or [points[max(points)]]
-            out += [e["seed"]] if max(tail_points) == 0 else []
-    return out
 
 
 def learner_line(overrides: dict, preset: str | None = None) -> str:

@@ -57,10 +57,26 @@ def steady_scores(data: dict, key: str, budget: int, tail: float = 0.2) -> tuple
     for points in data[key]["success_curve"]:
         if not points:
             continue
-        tail_points = [v for e, v in points.items() if e > (1 - tail) * budget] or [points[max(points)]]
-        last.append(float(np.mean(tail_points)))
+        last.append(float(np.mean(tail_points(points, budget, tail))))
         auc.append(float(np.mean(list(points.values()))))
     return np.array(last).reshape(-1, 1), np.array(auc).reshape(-1, 1)
+
+
+def tail_points(points: dict[int, float], budget: int, tail: float = 0.2) -> list[float]:
+    """A seed's curve evaluations (`{episode: success}`, not empty) in the last `tail` of the budget
+    (episode > (1 - tail) budget), or its last one when none falls there."""
+    return [v for e, v in points.items() if e > (1 - tail) * budget] or [points[max(points)]]
+
+
+def unlearned_seeds(data: dict, key: str, budget: int, tail: float = 0.2) -> list[int]:
+    """The seeds of `key` ("variant/budget") whose success on the training layout is 0 in every
+    curve evaluation of the last `tail` of the budget (`tail_points`, as `steady_scores` takes
+    them): they have not learned, whatever an IQM over seeds says."""
+    return [
+        e["seed"]
+        for e, points in zip(data[key]["evals"], data[key]["success_curve"], strict=True)
+        if points and max(tail_points(points, budget, tail)) == 0
+    ]
 
 
 METRICS = ("success_rate", "return", "collisions", "spl")
