@@ -185,3 +185,34 @@ def test_the_steadier_table_counts_the_seeds_that_never_learn():
     assert unlearned_seeds(data, "vcep/100", budget) == [1, 4]
     row = [line for line in steady_table(data, ["vcep"], [budget], reps=200) if line.startswith("| DDPG-vcep")]
     assert row and row[0].endswith("| 2 (seed 1, 4) |")
+
+
+def test_the_capacity_sweep_shows_the_mean_beside_the_iqm_and_names_ties(tmp_path):
+    from vcep_mj.study.report import capacity_sweep
+
+    budget = 100
+    learned = {e: 1.0 for e in range(10, 101, 10)}
+    never = {e: 0.0 for e in range(10, 101, 10)}
+
+    def entry(finals: list[float], capacity: list[int]) -> dict:
+        return {
+            "evals": _evals([10 * f for f in finals]),
+            "success_curve": [learned if f else never for f in finals],
+            "returns": np.zeros((len(finals), budget)),
+            "capacity": np.array([capacity] * len(finals)),
+        }
+
+    data = {
+        "fixed500/100": entry([1, 0, 1, 1, 1], [500, 500]),  # one seed lost: the IQM of five stays 1
+        "fixed32000/100": entry([1, 1, 1, 1, 1], [32000, 32000]),
+        "vcep/100": entry([1, 1, 0, 1, 1], [2000, 5715]),
+    }
+    lines, fig = capacity_sweep(data, ["vcep", "fixed500", "fixed32000"], budget, ("default",), 200, tmp_path)
+    text = "\n".join(lines)
+    assert "| fixed500 | 500 | 5 | 1.00 [" in text and "| 0.80 [" in text and "| 1 of 5 |" in text
+    assert "| DDPG-vcep | 2000 to 5715 | 5 | 1.00 [" in text
+    assert "the fixed capacities tied best at IQM 1.00: fixed500, fixed32000" in text
+    assert "(IQM), 0.80 [" in text and fig is not None and fig.stat().st_size > 0
+    data["fixed500/100"] = entry([1, 0, 0, 1, 1], [500, 500])  # two lost: the IQM drops, no tie
+    text = "\n".join(capacity_sweep(data, ["vcep", "fixed500", "fixed32000"], budget, ("default",), 200, tmp_path)[0])
+    assert "the best fixed capacity: fixed32000 (1.00 [1.00, 1.00])" in text and "| 2 of 5 |" in text

@@ -118,9 +118,11 @@ def profile_figure(data: dict, variants: list[str], budget: int, layouts: tuple[
 def capacity_sweep(
     data: dict, variants: list[str], budget: int, layouts: tuple[str, ...], reps: int, out: Path
 ) -> tuple[list[str], Path | None]:
-    """The capacity sweep at one budget: final success (over `layouts`) and, where the study ran
-    curve evaluations, the area under the success curve, against the fixed capacity, with vcep and
-    other beside it; Markdown lines and a figure. Empty without at least two fixed capacities."""
+    """The capacity sweep at one budget: final success (over `layouts`; its IQM and its plain mean
+    over seeds, since a seed that never learns leaves an IQM of five seeds untouched), the area
+    under the success curve where the study ran curve evaluations, and the seeds that never learned
+    (`unlearned_seeds`), against the fixed capacity, with vcep and other beside it; Markdown lines
+    and a figure. Empty without at least two fixed capacities."""
     fixed = sorted((fixed_capacity(v), v) for v in variants if fixed_capacity(v) is not None)
     if len(fixed) < 2:
         return [], None
@@ -129,54 +131,70 @@ def capacity_sweep(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def scores(v: str) -> tuple[tuple[float, float, float], tuple[float, float, float] | None]:
-        evals = data[f"{v}/{budget}"]["evals"]
-        final = stratified_bootstrap_ci(score_matrix(evals, layouts, "success_rate"), iqm, reps=reps)
-        auc = steady_scores(data, f"{v}/{budget}", budget)[1]
-        return final, (stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None)
+    def scores(v: str) -> dict:
+        key = f"{v}/{budget}"
+        final = score_matrix(data[key]["evals"], layouts, "success_rate")
+        auc = steady_scores(data, key, budget)[1]
+        curves = any(data[key]["success_curve"])
+        return {
+            "iqm": stratified_bootstrap_ci(final, iqm, reps=reps),
+            "mean": stratified_bootstrap_ci(final, lambda x: float(np.mean(x)), reps=reps),
+            "auc": stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None,
+            "lost": unlearned_seeds(data, key, budget) if curves else None,
+            "seeds": len(data[key]["evals"]),
+        }
+
+    def row(v: str, capacity: str, s: dict) -> str:
+        lost = "n/a" if s["lost"] is None else f"{len(s['lost'])} of {s['seeds']}"
+        auc = fmt_ci(*s["auc"]) if s["auc"] else "n/a"
+        return f"| {v} | {capacity} | {s['seeds']} | {fmt_ci(*s['iqm'])} | {fmt_ci(*s['mean'])} | {auc} | {lost} |"
 
     lines = [
-        f"After {budget} episodes; final success over {len(layouts)} layouts and the area under the success curve "
-        "(training layout), IQM over seeds [95% CI].",
+        f"After {budget} episodes: final success over {len(layouts)} layouts (IQM and mean over seeds), the area "
+        "under the success curve (training layout, IQM), each [95% CI], and the seeds that never learned "
+        "(success 0 in every evaluation of the last 20% of training).",
         "",
-        "| replay | capacity (transitions) | seeds | final success | area under the success curve |",
-        "|---|---|---|---|---|",
+        "| replay | capacity (transitions) | seeds | final success, IQM | final success, mean "
+        "| area under the success curve | seeds that never learned |",
+        "|---|---|---|---|---|---|---|",
     ]
-    rows = {}
-    for capacity, v in fixed:
-        if not data[f"{v}/{budget}"]["evals"]:
-            continue
-        rows[v] = scores(v)
-        final, auc = rows[v]
-        lines.append(
-            f"| {v} | {capacity} | {len(data[f'{v}/{budget}']['evals'])} | {fmt_ci(*final)} | "
-            f"{fmt_ci(*auc) if auc else 'n/a'} |"
-        )
+    rows = {v: scores(v) for _, v in fixed if data[f"{v}/{budget}"]["evals"]}
+    lines += [row(v, str(c), rows[v]) for c, v in fixed if v in rows]
+    grown = {}
+    for v in ("vcep", "other"):
+        if v in variants and data[f"{v}/{budget}"]["evals"]:
+            cap = data[f"{v}/{budget}"]["capacity"]
+            grown[v] = (scores(v), int(cap[0, 0]), int(cap[0, -1]))
+            lines.append(row(f"DDPG-{v}", f"{grown[v][1]} to {grown[v][2]}", grown[v][0]))
     fig, ax = plt.subplots(figsize=(7, 4))
     caps = [c for c, v in fixed if v in rows]
-    for i, (name, style) in enumerate((("final success", "o-"), ("area under the curve", "s--"))):
-        points = [rows[v][i] for c, v in fixed if v in rows]
+    curves = (("iqm", "final success, IQM", "o-", "k"), ("mean", "final success, mean", "^:", "k"))
+    curves += (("auc", "area under the curve", "s--", "0.5"),)
+    for stat, name, style, shade in curves:
+        points = [rows[v][stat] for c, v in fixed if v in rows]
         if any(p is None for p in points):
             continue
         est = np.array([p[0] for p in points])
         err = np.array([[p[0] - p[1] for p in points], [p[2] - p[0] for p in points]])
-        ax.errorbar(caps, est, yerr=err, fmt=style, color="k" if i == 0 else "0.5", capsize=3, label=f"fixed: {name}")
-    for v in ("vcep", "other"):
-        if v in variants and data[f"{v}/{budget}"]["evals"]:
-            (est, lo, hi), _ = scores(v)
-            cap = data[f"{v}/{budget}"]["capacity"]
-            ax.axhspan(lo, hi, color=color(v), alpha=0.15)
-            ax.axhline(
-                est, color=color(v), label=f"DDPG-{v}: final success (capacity {int(cap[0, 0])} to {int(cap[0, -1])})"
-            )
-            near = [fv for fv in rows if rows[fv][0][1] <= hi and rows[fv][0][2] >= lo]
-            best = max(rows, key=lambda fv: rows[fv][0][0])
-            lines += [
-                "",
-                f"- DDPG-{v} (capacity {int(cap[0, 0])} growing to {int(cap[0, -1])}): final success "
-                f"{fmt_ci(est, lo, hi)}; the fixed capacities whose intervals overlap it: "
-                f"{', '.join(near) or 'none'}; the best fixed capacity: {best} ({fmt_ci(*rows[best][0])}).",
-            ]
+        ax.errorbar(caps, est, yerr=err, fmt=style, color=shade, capsize=3, label=f"fixed: {name}")
+    top = max((s["iqm"][0] for s in rows.values()), default=math.nan)
+    best = [fv for fv in rows if rows[fv]["iqm"][0] == top]
+    best_text = (
+        f"the best fixed capacity: {best[0]} ({fmt_ci(*rows[best[0]]['iqm'])})"
+        if len(best) == 1
+        else f"the fixed capacities tied best at IQM {top:.2f}: {', '.join(best)}"
+    )
+    for v, (s, first, last) in grown.items():
+        est, lo, hi = s["iqm"]
+        ax.axhspan(lo, hi, color=color(v), alpha=0.15)
+        ax.axhline(est, color=color(v), label=f"DDPG-{v}: final success, IQM (capacity {first} to {last})")
+        near = [fv for fv in rows if rows[fv]["iqm"][1] <= hi and rows[fv]["iqm"][2] >= lo]
+        lines += [
+            "",
+            f"- DDPG-{v} (capacity {first} growing to {last}): final success {fmt_ci(est, lo, hi)} (IQM), "
+            f"{fmt_ci(*s['mean'])} (mean); the fixed capacities whose IQM intervals overlap it: "
+            f"{', '.join(near) or 'none'}; {best_text}.",
+        ]
     ax.set_xscale("log")
     ax.set_xlabel("fixed replay capacity (transitions)")
     ax.set_ylabel("success rate")
