@@ -22,7 +22,15 @@ import numpy as np
 
 from vcep_mj.fileio import append_line, atomic_write_text
 from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint, fixed_capacity
-from vcep_mj.study.results import METRICS, assemble, fmt_ci, score_matrix, steady_scores, unlearned_seeds
+from vcep_mj.study.results import (
+    METRICS,
+    assemble,
+    first_goals,
+    fmt_ci,
+    score_matrix,
+    steady_scores,
+    unlearned_seeds,
+)
 from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
 
 COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
@@ -120,9 +128,10 @@ def capacity_sweep(
 ) -> tuple[list[str], Path | None]:
     """The capacity sweep at one budget: final success (over `layouts`; its IQM and its plain mean
     over seeds, since a seed that never learns leaves an IQM of five seeds untouched), the area
-    under the success curve where the study ran curve evaluations, and the seeds that never learned
-    (`unlearned_seeds`), against the fixed capacity, with vcep and other beside it; Markdown lines
-    and a figure. Empty without at least two fixed capacities."""
+    under the success curve where the study ran curve evaluations, the seeds that never learned
+    (`unlearned_seeds`) and each seed's first training goal (`first_goals`), against the fixed
+    capacity, with vcep and other beside it; Markdown lines and a figure. Empty without at least
+    two fixed capacities."""
     fixed = sorted((fixed_capacity(v), v) for v in variants if fixed_capacity(v) is not None)
     if len(fixed) < 2:
         return [], None
@@ -142,21 +151,27 @@ def capacity_sweep(
             "auc": stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None,
             "lost": unlearned_seeds(data, key, budget) if curves else None,
             "seeds": len(data[key]["evals"]),
+            "first": first_goals(data, key),
         }
 
     def row(v: str, capacity: str, s: dict) -> str:
         lost = "n/a" if s["lost"] is None else f"{len(s['lost'])} of {s['seeds']}"
         auc = fmt_ci(*s["auc"]) if s["auc"] else "n/a"
-        return f"| {v} | {capacity} | {s['seeds']} | {fmt_ci(*s['iqm'])} | {fmt_ci(*s['mean'])} | {auc} | {lost} |"
+        first = ", ".join("never" if e is None else str(e) for e in s["first"])
+        return (
+            f"| {v} | {capacity} | {s['seeds']} | {fmt_ci(*s['iqm'])} | {fmt_ci(*s['mean'])} | {auc} | {lost} "
+            f"| {first} |"
+        )
 
     lines = [
         f"After {budget} episodes: final success over {len(layouts)} layouts (IQM and mean over seeds), the area "
         "under the success curve (training layout, IQM), each [95% CI], and the seeds that never learned "
-        "(success 0 in every evaluation of the last 20% of training).",
+        "(success 0 in every evaluation of the last 20% of training); last, how soon each seed found the goal: "
+        "its first training episode (exploration on) that reached it, in seed order.",
         "",
         "| replay | capacity (transitions) | seeds | final success, IQM | final success, mean "
-        "| area under the success curve | seeds that never learned |",
-        "|---|---|---|---|---|---|---|",
+        "| area under the success curve | seeds that never learned | first goal in training (episode, per seed) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     rows = {v: scores(v) for _, v in fixed if data[f"{v}/{budget}"]["evals"]}
     lines += [row(v, str(c), rows[v]) for c, v in fixed if v in rows]

@@ -8,11 +8,12 @@ import numpy as np
 
 
 def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], budgets: list[int]) -> dict:
-    """Per (variant, budget): training curves (seeds x episodes) and final evaluations per seed."""
+    """Per (variant, budget): training curves (seeds x episodes: return, capacity, goal reached)
+    and final evaluations per seed."""
     out: dict[str, dict] = {}
     for variant in variants:
         for b in sorted(budgets):
-            curves, capacities, evals, success_curves = [], [], [], []
+            curves, capacities, evals, success_curves, goals = [], [], [], [], []
             for seed in seeds:
                 if variant == "other":
                     branch = results.get(f"other_b{b}_seed{seed}")
@@ -22,6 +23,7 @@ def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], bu
                     prefix = b // 2 if branch["job"]["first_episode"] > 1 else 0
                     ret = (chain["curve"]["return"][:prefix] if prefix else []) + branch["curve"]["return"]
                     cap = (chain["curve"]["capacity"][:prefix] if prefix else []) + branch["curve"]["capacity"]
+                    won = (chain["curve"]["success"][:prefix] if prefix else []) + branch["curve"]["success"]
                     ev = branch["evals"][str(b)]
                     points = {**(_curve(chain, prefix) if prefix else {}), **_curve(branch, b)}
                 else:
@@ -29,15 +31,18 @@ def assemble(results: dict[str, dict], variants: list[str], seeds: list[int], bu
                     if chain is None:
                         continue
                     ret, cap = chain["curve"]["return"][:b], chain["curve"]["capacity"][:b]
+                    won = chain["curve"]["success"][:b]
                     ev = chain["evals"][str(b)]
                     points = _curve(chain, b)
                 curves.append(ret)
+                goals.append(won)
                 success_curves.append(points)
                 capacities.append(cap)
                 evals.append({"seed": seed, **ev})
             out[f"{variant}/{b}"] = {
                 "returns": np.array(curves),
                 "capacity": np.array(capacities),
+                "goals": np.array(goals, dtype=bool),  # seeds x episodes: the training episode reached the goal
                 "evals": evals,
                 "success_curve": success_curves,  # per seed: {episode: success rate on the training layout}
             }
@@ -77,6 +82,12 @@ def unlearned_seeds(data: dict, key: str, budget: int, tail: float = 0.2) -> lis
         for e, points in zip(data[key]["evals"], data[key]["success_curve"], strict=True)
         if points and max(tail_points(points, budget, tail)) == 0
     ]
+
+
+def first_goals(data: dict, key: str) -> list[int | None]:
+    """Per seed of `key` ("variant/budget"): the first training episode (1-based) that reached the
+    goal, exploration on, or None if none of the budget's did; how soon a learner finds the goal."""
+    return [int(np.argmax(row)) + 1 if row.any() else None for row in data[key]["goals"]]
 
 
 METRICS = ("success_rate", "return", "collisions", "spl")
