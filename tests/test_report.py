@@ -210,10 +210,11 @@ def test_the_capacity_sweep_shows_the_mean_beside_the_iqm_and_names_ties(tmp_pat
     }
     lines, fig = capacity_sweep(data, ["vcep", "fixed500", "fixed32000"], budget, ("default",), 200, tmp_path)
     text = "\n".join(lines)
-    assert "| fixed500 | 500 | 5 | 1.00 [" in text and "| 0.80 [" in text and "| 1 of 5 |" in text
-    assert "| DDPG-vcep | 2000 to 5715 | 5 | 1.00 [" in text and text.count("| 1 of 5 | 2, 2, never, 2, 2 |") == 1
+    assert "| fixed500 | 500 | 5 | 1.00 [" in text and "| 0.80 [" in text and "| 1 of 5 [0.04, 0.62] |" in text
+    assert "| DDPG-vcep | 2000 to 5715 | 5 | 1.00 [" in text
+    assert text.count("| 1 of 5 [0.04, 0.62] | 2, 2, never, 2, 2 |") == 1
     assert "the fixed capacities tied best at IQM 1.00: fixed500, fixed32000" in text
     assert "(IQM), 0.80 [" in text and fig is not None and fig.stat().st_size > 0
     data["fixed500/100"] = entry([1, 0, 0, 1, 1], [500, 500])  # two lost: the IQM drops, no tie
     text = "\n".join(capacity_sweep(data, ["vcep", "fixed500", "fixed32000"], budget, ("default",), 200, tmp_path)[0])
-    assert "the best fixed capacity: fixed32000 (1.00 [1.00, 1.00])" in text and "| 2 of 5 |" in text
+    assert "the best fixed capacity: fixed32000 (1.00 [1.00, 1.00])" in text and "| 2 of 5 [0.12, 0.77] |" in text

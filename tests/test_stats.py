@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
+from vcep_mj.study.stats import (
+    iqm,
+    mean_ci,
+    probability_of_improvement,
+    smooth,
+    stratified_bootstrap_ci,
+    wilson_interval,
+)
 
 
 def test_iqm_is_mean_of_middle_half():
@@ -41,3 +48,13 @@ def test_mean_ci_and_smooth():
     np.testing.assert_allclose(hi - mean, 12.706)
     assert np.all(lo < mean)
     np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+
+
+def test_wilson_interval_matches_the_closed_form_and_rejects_bad_counts():
+    # Wilson (1927): 1 of 5 -> (0.0362, 0.6245); 0 of 5 -> (0, z^2 / (n + z^2)) = (0, 0.4345).
+    assert np.allclose(wilson_interval(1, 5), (0.03622, 0.62449), atol=1e-4)
+    assert wilson_interval(0, 5)[0] == 0.0 and np.isclose(wilson_interval(0, 5)[1], 1.96**2 / (5 + 1.96**2))
+    lo, hi = wilson_interval(10, 20)
+    assert np.isclose(lo + hi, 1.0) and np.isclose(lo, 0.2993, atol=1e-4)  # symmetric about 1/2
+    with pytest.raises(ValueError, match="got 6 of 5"):
+        wilson_interval(6, 5)

@@ -31,7 +31,14 @@ from vcep_mj.study.results import (
     steady_scores,
     unlearned_seeds,
 )
-from vcep_mj.study.stats import iqm, mean_ci, probability_of_improvement, smooth, stratified_bootstrap_ci
+from vcep_mj.study.stats import (
+    iqm,
+    mean_ci,
+    probability_of_improvement,
+    smooth,
+    stratified_bootstrap_ci,
+    wilson_interval,
+)
 
 COLORS = {"nature": "tab:blue", "other": "tab:orange", "vcep": "tab:green"}
 
@@ -155,7 +162,11 @@ def capacity_sweep(
         }
 
     def row(v: str, capacity: str, s: dict) -> str:
-        lost = "n/a" if s["lost"] is None else f"{len(s['lost'])} of {s['seeds']}"
+        if s["lost"] is None:
+            lost = "n/a"
+        else:
+            lo, hi = wilson_interval(len(s["lost"]), s["seeds"])
+            lost = f"{len(s['lost'])} of {s['seeds']} [{lo:.2f}, {hi:.2f}]"
         auc = fmt_ci(*s["auc"]) if s["auc"] else "n/a"
         first = ", ".join("never" if e is None else str(e) for e in s["first"])
         return (
@@ -166,8 +177,8 @@ def capacity_sweep(
     lines = [
         f"After {budget} episodes: final success over {len(layouts)} layouts (IQM and mean over seeds), the area "
         "under the success curve (training layout, IQM), each [95% CI], and the seeds that never learned "
-        "(success 0 in every evaluation of the last 20% of training); last, how soon each seed found the goal: "
-        "its first training episode (exploration on) that reached it, in seed order.",
+        "(success 0 in every evaluation of the last 20% of training; the rate's 95% Wilson interval); last, how "
+        "soon each seed found the goal: its first training episode (exploration on) that reached it, in seed order.",
         "",
         "| replay | capacity (transitions) | seeds | final success, IQM | final success, mean "
         "| area under the success curve | seeds that never learned | first goal in training (episode, per seed) |",

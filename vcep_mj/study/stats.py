@@ -5,10 +5,12 @@
   replacement within each task (column) independently.
 - `probability_of_improvement`: P(X > Y) + P(X = Y) / 2 for a run X of one algorithm and a run Y of
   another, averaged over tasks (the Mann-Whitney U statistic over n m), with a bootstrap CI.
+- `wilson_interval`: the score interval of a proportion, for the rate of seeds that never learn.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -108,3 +110,15 @@ def smooth(values: np.ndarray, window: int) -> np.ndarray:
     if v.shape[-1] > window:
         out[..., window:] = (c[..., window:] - c[..., :-window]) / window
     return out
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval (low, high) of a proportion `successes / n` (Wilson 1927): unlike
+    the normal interval it stays inside [0, 1] and is not empty at 0 of n, which is what a rate
+    of failed seeds over a handful of seeds needs (0 of 5 still allows up to 0.43)."""
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
