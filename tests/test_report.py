@@ -215,6 +215,21 @@ def test_the_capacity_sweep_shows_the_mean_beside_the_iqm_and_names_ties(tmp_pat
     assert text.count("| 1 of 5 [0.04, 0.62] | 2, 2, never, 2, 2 |") == 1
     assert "the fixed capacities tied best at IQM 1.00: fixed500, fixed32000" in text
     assert "(IQM), 0.80 [" in text and fig is not None and fig.stat().st_size > 0
+    assert "- Seeds that never learned (success 0 over the last 20% of training): fixed500 1 of 5, " in text
+    assert "fixed32000 0 of 5, DDPG-vcep 1 of 5." in text
     data["fixed500/100"] = entry([1, 0, 0, 1, 1], [500, 500])  # two lost: the IQM drops, no tie
     text = "\n".join(capacity_sweep(data, ["vcep", "fixed500", "fixed32000"], budget, ("default",), 200, tmp_path)[0])
     assert "the best fixed capacity: fixed32000 (1.00 [1.00, 1.00])" in text and "| 2 of 5 [0.12, 0.77] |" in text
+
+
+def test_the_index_quotes_where_vcep_lands_on_a_capacity_sweep(tmp_path):
+    from vcep_mj.study.report import CAPACITY_HEADING, write_index
+
+    lines = ["# Replay capacity: a sweep", "", "## Verdict", "", "- vcep ties.", "", CAPACITY_HEADING, ""]
+    lines += ["| replay | capacity |", "|---|---|", "| fixed500 | 500 |", ""]
+    lines += ["- DDPG-vcep (capacity 2000 growing to 5715): x."]
+    lines += ["", "## Wall time per run", "", "- not a verdict"]
+    (tmp_path / "sweep.md").write_text("\n".join(lines) + "\n")
+    index = write_index(tmp_path, tmp_path / "RESULTS.md")
+    assert "- vcep ties." in index and "- DDPG-vcep (capacity 2000 growing to 5715): x." in index
+    assert "| fixed500 | 500 |" not in index and "not a verdict" not in index
