@@ -13,8 +13,13 @@ also the rules given that bearing (`rules_path`, `vcep_mj.baseline.GUIDED_SENSOR
 collision with `collision="terminate"`), the collisions on the way, how close it came to the goal,
 the grid's shortest path, and whether the oracle (`vcep_mj.planner`: a search over the env's own
 physics with the whole map known) reaches the goal from that episode's start: a failure the oracle
-shares is the layout's, not the policy's. Saved as `failures_<layout>.json`. Exit code 2 on bad
-input.
+shares is the layout's, not the policy's. Saved as `failures_<layout>.json`. For a checkpoint it
+also gives `actor_at_minus1` and `actor_at_plus1`: the shares of the evaluation's states at which
+the actor (the network that learns, not the average that acts) outputs exactly -1 or +1 in
+float32, where its gradient through tanh, 1 - a^2, is exactly 0, and `actor_near_bound`, the share
+within 0.001 of a bound (a gradient under 0.002). A learned policy may turn at full rate in many
+states; an actor at one bound in nearly all of them is a constant that cannot move again, which is
+how a seed that never learns looks (docs/FAILURES.md, session 14). Exit code 2 on bad input.
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ import argparse
 import functools
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from vcep_mj.baseline import GUIDED_SENSORS, SENSORS, ScriptedPolicy
 from vcep_mj.cli import ArgumentParser, fail
@@ -37,6 +44,19 @@ from vcep_mj.training import episode_seed, make_env, run_episode, summarize
 
 def _checkpoint_path(target: Path) -> Path:
     return target / "checkpoints" / "last.pt" if target.is_dir() else target
+
+
+def actor_saturation(agent: DDPG, states: list[np.ndarray]) -> dict[str, float]:
+    """The shares of `states` (and action components) at which `agent`'s actor outputs exactly -1
+    and exactly +1, where the gradient through its tanh is exactly 0 in float32, and within 0.001
+    of either bound, where that gradient is under 0.002."""
+    x = np.asarray(states, dtype=np.float32).reshape(1, len(states), -1)
+    a = agent.nets.actor.forward_numpy(x, 0)
+    return {
+        "actor_at_minus1": float(np.mean(a == -1.0)),
+        "actor_at_plus1": float(np.mean(a == 1.0)),
+        "actor_near_bound": float(np.mean(np.abs(a) > 0.999)),
+    }
 
 
 def evaluate_policy(name, act, reset, cfg, args, out: Path, video: bool, **env_args) -> tuple[dict, list[dict]]:
@@ -155,7 +175,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: mp4 off, no OpenGL for offscreen rendering ({reason})")
     summaries, failures = [], {}
     if agent is not None:
-        summary, failures["ddpg"] = evaluate_policy("ddpg", agent.policy(), lambda: None, cfg, args, out, video)
+        states: list[np.ndarray] = []
+        policy = agent.policy()
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            states.append(obs)
+            return policy(obs)
+
+        summary, failures["ddpg"] = evaluate_policy("ddpg", act, lambda: None, cfg, args, out, video)
+        summary |= actor_saturation(agent, states)
+        print(
+            f"     ddpg: the actor outputs exactly -1 at {summary['actor_at_minus1']:.2f} and exactly +1 at "
+            f"{summary['actor_at_plus1']:.2f} of the states (no gradient there), within 0.001 of a bound at "
+            f"{summary['actor_near_bound']:.2f}"
+        )
         summaries.append(summary)
     if agent is None or not args.no_baseline:
         policy = ScriptedPolicy()

@@ -279,6 +279,30 @@ def test_evaluate_adds_the_rules_with_the_path_bearing_for_a_guided_policy(tmp_p
     assert "rules_path on heldout_long_wall: success " in r.stdout
 
 
+def test_evaluate_tells_an_actor_stuck_at_a_bound_from_one_that_can_learn(tmp_path):
+    # A seed that never learns has an actor at -1 in nearly every state, where tanh passes no gradient
+    # (docs/FAILURES.md, session 14): evaluate.py measures it on the states it visits.
+    import torch
+
+    from vcep_mj.ddpg import DDPG
+
+    assert _run(["--out", str(tmp_path), "--name", "s", "--episodes", "1", "--no-video", *TINY]).returncode == 0
+    agent, _ = DDPG.load(tmp_path / "s" / "checkpoints" / "last.pt")
+    with torch.no_grad():
+        agent.nets.actor.params[-1].fill_(-100.0)  # the output bias: tanh(-100 + ...) is -1 in float32
+    agent.save(tmp_path / "stuck.pt")
+    shares = {}
+    for name, path in (("fresh", tmp_path / "s" / "checkpoints" / "last.pt"), ("stuck", tmp_path / "stuck.pt")):
+        cmd = [str(path), "--episodes", "1", "--no-baseline", "--max-episode-steps", "30", "--record-episode", "-1"]
+        cmd += ["--out", str(tmp_path / name)]
+        r = subprocess.run(EVALUATE + cmd, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        shares[name] = json.loads((tmp_path / name / "summary_default.json").read_text())[0]
+        assert "ddpg: the actor outputs exactly -1 at " in r.stdout
+    assert shares["stuck"]["actor_at_minus1"] == 1.0 and shares["stuck"]["actor_near_bound"] == 1.0
+    assert shares["stuck"]["actor_at_plus1"] == 0.0 and shares["fresh"]["actor_near_bound"] < 0.5
+
+
 def test_training_runs_without_gl_and_says_so_once(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "disable"}  # what vcep_mj chooses where libEGL is missing
     args = [
