@@ -258,7 +258,11 @@ def test_target_noise_is_clipped_gaussian_from_the_agents_generator():
     assert DDPG(6, 1, Config(seed=0)).only.target_noise(4) is None
 
 
-@pytest.mark.parametrize("stabilisers", [{}, {"target_noise": 0.2, "policy_delay": 2}], ids=["plain", "smoothed"])
+@pytest.mark.parametrize(
+    "stabilisers",
+    [{}, {"target_noise": 0.2, "policy_delay": 2}, {"actor_pre_tanh_penalty": 0.1}],
+    ids=["plain", "smoothed", "pre-tanh penalty"],
+)
 def test_autograd_reference_path_matches_the_fast_path(stabilisers):
     # The same agent on the same batches, one with the hand-written backward pass and fused Adam,
     # one with autograd and plain-tensor Adam: equal to float rounding after many updates.
@@ -273,6 +277,35 @@ def test_autograd_reference_path_matches_the_fast_path(stabilisers):
             assert ref.last_losses[name] == pytest.approx(fast.last_losses[name], rel=1e-4, abs=1e-6)
     for net in ("actor", "critic", "actor_target", "critic_target"):
         torch.testing.assert_close(getattr(ref, net).flat, getattr(fast, net).flat, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("path", ["fast", "autograd"])
+def test_an_actor_stuck_at_a_bound_moves_only_with_the_pre_tanh_penalty(path):
+    # An actor whose output bias is -100 outputs tanh(z) = -1 in float32 for every state, where the
+    # Q term's gradient 1 - tanh^2 is exactly 0: without the penalty no update can move it (the seed
+    # that never learns, docs/FAILURES.md session 14); lambda mean z^2 has the gradient 2 lambda z at
+    # z, which pulls the bias up (Adam's first step moves it by the learning rate).
+    if path == "fast" and not FAST_PATH_AVAILABLE:
+        pytest.skip("no fast path in this torch")
+    moved = {}
+    for penalty in (0.0, 0.01):
+        agent = DDPG(6, 1, Config(seed=3, autograd=path == "autograd", actor_pre_tanh_penalty=penalty))
+        with torch.no_grad():
+            agent.actor.params[-1].fill_(-100.0)
+        before = agent.actor.flat.clone()
+        out = agent.actor(_batch(seed=1).obs[None])
+        assert bool((out == -1.0).all())
+        for i in range(3):
+            agent.update(_batch(seed=i))
+        moved[penalty] = agent.actor.flat - before
+    assert torch.count_nonzero(moved[0.0]) == 0  # frozen: exactly
+    bias = agent.actor.params[-1]
+    assert float(moved[0.01].abs().max()) > 0 and float(bias.flatten()[0]) > -100.0  # pulled toward z = 0
+
+
+def test_pre_tanh_penalty_must_be_a_non_negative_number():
+    with pytest.raises(ValueError, match=r"actor_pre_tanh_penalty must be a finite number in \[0.0, inf\), got -0.1"):
+        Config(actor_pre_tanh_penalty=-0.1).validate()
 
 
 def test_autograd_path_trains_through_the_loop():

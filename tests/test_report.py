@@ -136,6 +136,9 @@ def test_the_learner_line_says_what_the_learner_sees_and_is():
     paper = learner_line(build_config("paper").to_dict(), "paper")
     assert "3 rays over +-45 degrees" in paper and "bearing (" not in paper and "previous action" not in paper
     assert "gamma 0.9, networks 64-64" in paper and "Polyak" not in paper and "Polyak" in tuned
+    assert "pre-tanh" not in paper and "a pre-tanh penalty 0.01 on the actor" in learner_line(
+        {**build_config("tuned").to_dict(), "actor_pre_tanh_penalty": 0.01}, "tuned"
+    )
 
 
 def test_the_index_flags_a_report_computed_under_other_code(tmp_path):

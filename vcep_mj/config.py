@@ -154,6 +154,11 @@ class Config:
     """Clip of the target-policy smoothing noise (action units)."""
     policy_delay: int = 1
     """Step the actor and the targets every N critic updates (a stabiliser; 1: every update, as in the paper)."""
+    actor_pre_tanh_penalty: float = 0.0
+    """Weight of lambda * mean z^2 in the actor's loss, z its output before the tanh (a stabiliser; 0:
+    off, as in the paper). Where tanh(z) rounds to +-1 the Q term's gradient is exactly 0 and the actor
+    can never move again (docs/FAILURES.md, session 14: a seed frozen at a full turn); this term's
+    gradient does not pass the tanh, so it pulls such an actor back."""
     policy_average_tau: float = 0.0
     """Act deterministically (evaluation, `DDPG.policy`) with a Polyak average of the actor,
     avg <- tau * actor + (1 - tau) * avg after every actor update, instead of the actor itself (a
@@ -259,6 +264,7 @@ class Config:
         _real(self, "target_noise", 0.0, math.inf, open_low=False)
         _real(self, "target_noise_clip", 0.0, math.inf)
         _real(self, "policy_average_tau", 0.0, 1.0, open_low=False)
+        _real(self, "actor_pre_tanh_penalty", 0.0, math.inf, open_low=False)
         if self.max_grad_norm is not None:
             _real(self, "max_grad_norm", 0.0, math.inf)
         for name in ("capacity_ceiling", "other_switch_episode"):

@@ -77,18 +77,22 @@ def ddpg_update(
     max_grad_norm: float | None = None,
     target_noise: torch.Tensor | None = None,
     update_actor: bool = True,
+    pre_tanh_penalty: float = 0.0,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """One DDPG step for K stacked agents on a `(K, B, ...)` batch; returns the TD errors
     `(K, B, 1)` and Q(s, mu(s)) `(K, B, 1)` (`losses` turns them into per-agent losses; None when
     the actor was not updated).
 
     critic: minimise mean (Q(s, a) - y)^2,  y = r + gamma * (1 - terminated) * Q'(s', mu'(s') + eps)
-    actor:  maximise mean Q(s, mu(s)) with the critic just updated (only if `update_actor`)
+    actor:  maximise mean Q(s, mu(s)) - pre_tanh_penalty * mean z(s)^2 with the critic just updated,
+            z the actor's output before its tanh, mu = tanh(z) (only if `update_actor`)
     targets: theta' <- tau * theta + (1 - tau) * theta' (only if `update_actor`)
 
     Two stabilisers that keep the algorithm DDPG (Fujimoto et al. 2018 add them in TD3, with a
     second critic that this does not): `target_noise` eps `(K, B, action_dim)` smooths the target
     policy (None: eps = 0, DDPG), and skipping `update_actor` on some steps delays the policy.
+    `pre_tanh_penalty` > 0 keeps the actor out of its tanh's flat ends: where mu = +-1 in float32
+    the Q term passes no gradient at all, the penalty's gradient does (0: off, DDPG).
     """
     actor, critic, critic_target = nets.actor, nets.critic, nets.critic_target
     n = batch.obs.shape[1]
@@ -110,7 +114,11 @@ def ddpg_update(
         dq = torch.full_like(q_pi, -1.0 / n)
         _, grad_in = critic.backward(critic_acts, dq, input_grad=True, param_grad=False)
         assert grad_in is not None
-        actor_grad, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :])
+        pre_grad = None
+        if pre_tanh_penalty > 0:  # d(penalty * mean z^2)/dz, the mean over the batch and action components
+            z = actor_acts[-2]
+            pre_grad = z * (2.0 * pre_tanh_penalty / (n * z.shape[2]))
+        actor_grad, _ = actor.backward(actor_acts, grad_in[:, :, batch.obs.shape[2] :], pre_tanh_grad=pre_grad)
         assert actor_grad is not None
         nets.actor_opt.step(actor.flat, clip_rows_(actor_grad, max_grad_norm))
 
@@ -127,6 +135,7 @@ def ddpg_update_autograd(
     max_grad_norm: float | None = None,
     target_noise: torch.Tensor | None = None,
     update_actor: bool = True,
+    pre_tanh_penalty: float = 0.0,
     fused_adam: bool = FAST_PATH_AVAILABLE,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """`ddpg_update` on the reference path: the same losses, differentiated by PyTorch's autograd
@@ -146,8 +155,12 @@ def ddpg_update_autograd(
     if not update_actor:
         return td.detach(), None
     actor_flat = actor.flat.detach().requires_grad_()
-    q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, actor.apply(actor_flat, batch.obs)], dim=2))
-    (grad,) = torch.autograd.grad(-q_pi.mean(dim=(1, 2)).sum(), actor_flat)
+    z = actor.apply(actor_flat, batch.obs, pre_tanh=True)
+    q_pi = critic.apply(critic.flat.detach(), torch.cat([batch.obs, torch.tanh(z)], dim=2))
+    loss = -q_pi.mean(dim=(1, 2))
+    if pre_tanh_penalty > 0:
+        loss = loss + pre_tanh_penalty * (z * z).mean(dim=(1, 2))
+    (grad,) = torch.autograd.grad(loss.sum(), actor_flat)
     with torch.no_grad():
         nets.actor_opt.step(actor.flat, clip_rows_(grad, max_grad_norm), fused=fused_adam)
         critic_target.soft_update_from(critic, tau)
@@ -299,7 +312,7 @@ class DDPG:
         "gradient_steps",
         "autograd",
         "max_grad_norm",
-    ) + ("target_noise", "target_noise_clip", "policy_delay", "policy_average_tau")
+    ) + ("target_noise", "target_noise_clip", "policy_delay", "policy_average_tau", "actor_pre_tanh_penalty")
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: Config | Sequence[Config]) -> None:
         cfgs = [cfg] if isinstance(cfg, Config) else list(cfg)
@@ -472,7 +485,16 @@ class DDPG:
         target_noise = None if noise[0] is None else torch.from_numpy(np.stack(noise))  # type: ignore[arg-type]
         step = ddpg_update_autograd if self.autograd else ddpg_update
         with denormals_flushed():
-            td, q_pi = step(nets, batch, cfg.gamma, cfg.tau, cfg.max_grad_norm, target_noise, members[0].updates_actor)
+            td, q_pi = step(
+                nets,
+                batch,
+                cfg.gamma,
+                cfg.tau,
+                cfg.max_grad_norm,
+                target_noise,
+                members[0].updates_actor,
+                cfg.actor_pre_tanh_penalty,
+            )
             if q_pi is not None and cfg.policy_average_tau > 0:
                 nets.actor_average.soft_update_from(nets.actor, cfg.policy_average_tau)
         for i, m in enumerate(members):

@@ -138,20 +138,21 @@ class StackedMLP:
             if j < self.n_layers - 1:
                 x = x.clamp_(min=0.0)  # ReLU
             acts.append(x)
-        if self.tanh_output:
-            x = x.tanh_()
-            acts[-1] = x
+        if self.tanh_output:  # acts[-2]: the pre-tanh output z; acts[-1]: tanh(z)
+            x = torch.tanh(x)
+            acts.append(x)
         return x, acts
 
-    def apply(self, flat: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    def apply(self, flat: torch.Tensor, x: torch.Tensor, pre_tanh: bool = False) -> torch.Tensor:
         """The forward pass with parameters `flat` (`(K, P)`, laid out like `self.flat`), in plain
-        differentiable ops: the reference path, for autograd. Equals `forward` to float rounding."""
+        differentiable ops: the reference path, for autograd. Equals `forward` to float rounding.
+        `pre_tanh`: return the output before the tanh (z, of which the output is tanh(z))."""
         params = self._views(flat)
         for j in range(self.n_layers):
             x = torch.baddbmm(params[2 * j + 1], x, params[2 * j].transpose(1, 2))
             if j < self.n_layers - 1:
                 x = torch.relu(x)
-        return torch.tanh(x) if self.tanh_output else x
+        return torch.tanh(x) if self.tanh_output and not pre_tanh else x
 
     def forward_numpy(self, x: np.ndarray, rows: int | list[int] | None = None) -> np.ndarray:
         """The same forward pass in NumPy on the same memory, `(n, B, in)` float32 -> `(n, B, out)`,
@@ -179,14 +180,25 @@ class StackedMLP:
         return self.forward(x)[0]
 
     def backward(
-        self, acts: list[torch.Tensor], grad_out: torch.Tensor, input_grad: bool = False, param_grad: bool = True
+        self,
+        acts: list[torch.Tensor],
+        grad_out: torch.Tensor,
+        input_grad: bool = False,
+        param_grad: bool = True,
+        pre_tanh_grad: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Gradient of sum(grad_out * output) for the parameters, as one tensor laid out like
         `flat` (`grad_views` splits it like `params`; it is reused by the next call), and with
-        `input_grad` also for the input. `param_grad=False` skips the parameter gradients."""
+        `input_grad` also for the input. `param_grad=False` skips the parameter gradients. With a
+        tanh output, `pre_tanh_grad` (the shape of the output) is a gradient at the pre-tanh
+        output z (`acts[-2]`) added to the one through the tanh: a loss term on z itself."""
         g = grad_out
         if self.tanh_output:
             g = torch.ops.aten.tanh_backward(g, acts[-1])  # g * (1 - tanh^2)
+            if pre_tanh_grad is not None:
+                g = g + pre_tanh_grad
+        elif pre_tanh_grad is not None:
+            raise ValueError("pre_tanh_grad needs a tanh output")
         if param_grad and self._grad is None:
             self._grad = torch.zeros_like(self.flat)  # the padding's gradient: 0, never written
             self._grad_views = self._views(self._grad)

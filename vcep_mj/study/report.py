@@ -306,6 +306,7 @@ def learner_line(overrides: dict, preset: str | None = None) -> str:
             if c.policy_average_tau
             else ""
         )
+        + (f", a pre-tanh penalty {c.actor_pre_tanh_penalty:g} on the actor" if c.actor_pre_tanh_penalty else "")
         + f"; replay C0 {c.buffer_c0} (the fixed capacity of nature), "
         f"capacity gamma {c.capacity_gamma:g}; trained on `{c.layout}`."
     )
