@@ -241,6 +241,26 @@ CLEARANCE_SUITE = {"tuned": {}, "clear03": CLEARANCE["clear03"]}
 # on new seeds is the replication's question) without a lower AUC.
 
 
+# saturation (session 14, docs/FAILURES.md): at the studies' capacity (C0 2000) one seed in five to
+# ten never learns `default`, and its actor sits at tanh(z) = -1 in float32 from episode 50 on, where
+# the Q term passes no gradient; a penalty lambda mean z^2 on the pre-tanh output
+# (`actor_pre_tanh_penalty`) has a gradient that does not pass the tanh. Seed 4 alone, 150 episodes:
+# frozen without it, learned by episode 50 with lambda 0.01 and with 0.001. This asks it on 10 seeds,
+# at 2,000 and at the preset's own 100,000, on the training layout only. Rule (written before it ran):
+# a penalty joins the `tuned` preset if at C0 2000 it leaves fewer seeds at final success 0 than
+# `c2000`, and at 100k its final success and AUC are each at most 0.02 below `c100k`'s; of the two
+# penalties, the one that loses fewer seeds at 2000, a tie to the higher AUC at 2000. (0.01 is the one
+# row at 100k, so if only 0.001 passes at 2000 it joins only after its own 100k row has run.)
+SATURATION_BASE = {**LEARNER_BASE, **CLEARANCE["clear03"], "buffer_c0": 2000, "capacity_gamma": 0.9}
+SATURATION = {
+    "c2000": {},
+    "c2000_pretanh0.001": {"actor_pre_tanh_penalty": 0.001},
+    "c2000_pretanh0.01": {"actor_pre_tanh_penalty": 0.01},
+    "c100k": {"buffer_c0": 100_000},
+    "c100k_pretanh0.01": {"buffer_c0": 100_000, "actor_pre_tanh_penalty": 0.01},
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class Sweep:
     """One sweep: `rows` (overrides) around `base`, trained on `layout`, evaluated on `eval_layout`."""
@@ -299,6 +319,7 @@ SWEEPS = {
 SWEEPS["clearance_replicate"] = dataclasses.replace(
     SWEEPS["clearance_suite"], out=Path("studies/sweep_clearance_replicate"), first_seed=5
 )
+SWEEPS["saturation"] = Sweep(SATURATION_BASE, SATURATION, 500, 10, Path("studies/sweep_saturation"), seeds=10)
 
 
 def sweep_jobs(
@@ -435,6 +456,9 @@ def main() -> int:
         "For `clearance_suite` (written before it ran): `learner`'s, the score the mean of three validation worlds. "
         "For `clearance_replicate` (written before it ran): `clearance_suite`'s on seeds 5 to 9, with a margin of "
         "0.015. "
+        "For `saturation` (written before it ran): a pre-tanh penalty joins the preset if at C0 2000 it leaves "
+        "fewer seeds at final success 0 than `c2000`, and at 100k its final and AUC are each at most 0.02 below "
+        "`c100k`'s; of two, the one that loses fewer seeds, a tie to the higher AUC at 2000. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
