@@ -258,6 +258,9 @@ SATURATION = {
     "c2000_pretanh0.01": {"actor_pre_tanh_penalty": 0.01},
     "c100k": {"buffer_c0": 100_000},
     "c100k_pretanh0.01": {"buffer_c0": 100_000, "actor_pre_tanh_penalty": 0.01},
+    # Added while the rows above ran (after c2000_pretanh0.001 had finished, 10 of 10 seeds learned),
+    # as the rule's note says: 0.001's own 100k row.
+    "c100k_pretanh0.001": {"buffer_c0": 100_000, "actor_pre_tanh_penalty": 0.001},
 }
 
 
