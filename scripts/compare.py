@@ -145,13 +145,20 @@ def main() -> int:
             out / "jobs" / "invocations.jsonl", command, len(results) - already, wall, workers, args.group_size
         )
     references, reference_note = {}, None
-    if study.references:
+    # The references train to the study's reference_budgets among this run's budgets (all in --quick).
+    chosen = study.reference_budgets if study.reference_budgets is not None and not args.quick else budgets
+    ref_budgets = [b for b in budgets if b in chosen]
+    if study.references and not ref_budgets:
+        reference_note = (
+            f"no reference budget {list(chosen)} among this run's budgets {budgets}: reference rows skipped."
+        )
+    elif study.references:
         ref_seeds = seeds[: study.reference_seeds]
         references, reference_note = reference_results(
             out,
             list(study.references),
             ref_seeds,
-            budgets,
+            ref_budgets,
             overrides,
             code_fingerprint(),
             workers=workers if isinstance(workers, int) else 1,

@@ -312,6 +312,11 @@ def test_shipped_study_files_load():
         ('preset = "paper"\nbudgets = [10]\nseeds = 2\nvariants = ["fifo"]\n', "variants must be"),
         ('preset = "paper"\nbudgets = [10]\nseeds = 2\n[overrides]\ngamma = 1.5\n', "gamma must be"),
         ('preset = "paper"\nbudgets = [10]\nseeds = 2\nlayout = "nowhere"\n', "unknown layout 'nowhere'"),
+        (
+            'preset = "paper"\nbudgets = [10, 20]\nseeds = 2\nreference_budgets = [15]\n',
+            r"reference_budgets must "
+            r"be a non-empty list of the study's budgets \[10, 20\], got \[15\]",
+        ),
         ("preset = = 1\n", "is not valid TOML"),
     ],
 )
@@ -384,9 +389,11 @@ def test_study_file_keys_reach_the_definition(tmp_path):
     path.write_text(
         'preset = "paper"\nbudgets = [10]\nseeds = [3, 4]\ncurve_every = 5\n'
         'references = ["sb3_sac"]\nreference_seeds = 1\nvariants = ["vcep", "fixed900"]\n'
+        "reference_budgets = [10]\n"
     )
     study = load_study(path)
     assert (study.curve_every, study.references, study.reference_seeds) == (5, ("sb3_sac",), 1)
+    assert study.reference_budgets == (10,) and load_study("paper").reference_budgets is None
     assert study.seeds == (3, 4) and study.variants == ("vcep", "fixed900")
 
 

@@ -18,6 +18,9 @@ A study file (shipped ones in `vcep_mj/study/definitions/`, or any path) holds:
 | `references`    | reference learners (`vcep_mj.study.references.REFERENCES`: SB3  | none                    |
 |                 | TD3 and SAC), reported beside the variants                      |                         |
 | `reference_seeds` | seeds of each reference (the first of `seeds`)                | 3                       |
+| `reference_budgets` | the budgets the references train to and are reported at, a  | all of `budgets`        |
+|                 | subset of `budgets` (SB3 steps slowly on a CPU: see the module  |                         |
+|                 | of the references)                                              |                         |
 | `[overrides]`   | any other `Config` fields, over the preset                      | none                    |
 
 `load_study(name_or_path)` reads and checks one (a one-line `ConfigError` for a missing file, bad
@@ -57,6 +60,7 @@ _KEYS = (
     "curve_every",
     "references",
     "reference_seeds",
+    "reference_budgets",
     "overrides",
 )
 
@@ -77,6 +81,7 @@ class StudyDefinition:
     curve_every: int = 50
     references: tuple[str, ...] = ()
     reference_seeds: int = 3
+    reference_budgets: tuple[int, ...] | None = None
     overrides: dict = field(default_factory=dict)
 
     def run_overrides(self) -> dict:
@@ -147,6 +152,14 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
     reference_seeds = values.get("reference_seeds", 3)
     if not _natural(reference_seeds, 1):
         raise ConfigError(f"{where}: reference_seeds must be an integer >= 1, got {reference_seeds!r}")
+    reference_budgets = values.get("reference_budgets")
+    if reference_budgets is not None and (
+        not isinstance(reference_budgets, list) or not reference_budgets or not set(reference_budgets) <= set(budgets)
+    ):
+        raise ConfigError(
+            f"{where}: reference_budgets must be a non-empty list of the study's budgets {sorted(set(budgets))}, "
+            f"got {reference_budgets!r}"
+        )
     overrides = values.get("overrides", {})
     if not isinstance(overrides, dict):
         raise ConfigError(f"{where}: [overrides] must be a table of Config fields")
@@ -168,6 +181,7 @@ def load_study(name_or_path: str | Path) -> StudyDefinition:
         curve_every=curve_every,
         references=tuple(references),
         reference_seeds=reference_seeds,
+        reference_budgets=tuple(sorted(set(reference_budgets))) if reference_budgets is not None else None,
         overrides=overrides,
     )
     try:
