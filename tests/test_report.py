@@ -236,3 +236,39 @@ def test_the_index_quotes_where_vcep_lands_on_a_capacity_sweep(tmp_path):
     index = write_index(tmp_path, tmp_path / "RESULTS.md")
     assert "- vcep ties." in index and "- DDPG-vcep (capacity 2000 growing to 5715): x." in index
     assert "| fixed500 | 500 |" not in index and "not a verdict" not in index
+
+
+def test_reference_rows_stand_beside_the_variants_at_the_budgets_the_references_reached():
+    from vcep_mj.study.report import reference_table
+
+    # Success 1.0 on `default` and 0.0 held out for every DDPG seed; the reference 0.5 and 0.25.
+    data = {
+        f"{v}/{b}": {
+            "evals": [{"seed": s, "default": {"success_rate": 1.0}, "g01": {"success_rate": 0.0}} for s in range(4)]
+        }
+        for v in ("nature", "vcep")
+        for b in (100, 250, 1000)
+    }
+    runs = [
+        {
+            "seed": s,
+            "wall_s": 60.0 + s,
+            "evals": {str(b): {"default": {"success_rate": 0.5}, "g01": {"success_rate": 0.25}} for b in (100, 250)},
+        }
+        for s in range(3)
+    ]
+    lines = reference_table(
+        {"sb3_td3_64": runs}, [100, 250, 1000], ("default",), ("g01",), 200, data, ["nature", "vcep"]
+    )
+    rows = [line.split(" | ") for line in lines[2:]]
+    # Budgets 100 and 250 only (the reference never reached 1000): two variants and the reference each.
+    assert [(r[0], r[1]) for r in rows] == [
+        ("| DDPG-nature (this study)", "100"),
+        ("| DDPG-vcep (this study)", "100"),
+        ("| sb3_td3_64", "100"),
+        ("| DDPG-nature (this study)", "250"),
+        ("| DDPG-vcep (this study)", "250"),
+        ("| sb3_td3_64", "250"),
+    ]
+    assert rows[0][2:5] == ["4", "1.00 [1.00, 1.00]", "0.00 [0.00, 0.00]"]
+    assert rows[2][2:6] == ["3", "0.50 [0.50, 0.50]", "0.25 [0.25, 0.25]", "61 |"]

@@ -242,26 +242,43 @@ def capacity_sweep(
 
 
 def reference_table(
-    references: dict[str, list[dict]], budgets: list[int], trained_on: tuple, held_out: tuple, reps: int
+    references: dict[str, list[dict]],
+    budgets: list[int],
+    trained_on: tuple,
+    held_out: tuple,
+    reps: int,
+    data: dict | None = None,
+    variants: list[str] = (),
 ) -> list[str]:
-    """Final success of each reference learner at each budget, on the training and held-out layouts."""
+    """Final success of each reference learner at each budget it reached, on the training and
+    held-out layouts; with `data`, the study's own variants at those budgets beside them (all the
+    study's seeds, the same evaluation)."""
     lines = [
         "| learner | budget | seeds | success, training layout | success, held-out layouts | wall per run (s) |",
         "|---|---|---|---|---|---|",
     ]
-    for name, runs in references.items():
-        for b in budgets:
+
+    def cells(evals: list[dict]) -> list[str]:
+        return [
+            fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), iqm, reps=reps))
+            if lays
+            else "n/a"
+            for lays in (trained_on, held_out)
+        ]
+
+    reached = sorted({int(b) for runs in references.values() for r in runs for b in r["evals"]} & set(budgets))
+    for b in reached:
+        for v in variants if data is not None else ():
+            evals = data.get(f"{v}/{b}", {}).get("evals", [])
+            if evals:
+                c = cells(evals)
+                lines.append(f"| DDPG-{v} (this study) | {b} | {len(evals)} | {c[0]} | {c[1]} | (lockstep groups) |")
+        for name, runs in references.items():
             evals = [{"seed": r["seed"], **r["evals"][str(b)]} for r in runs if str(b) in r["evals"]]
-            if not evals:
-                continue
-            cells = [
-                fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), iqm, reps=reps))
-                if lays
-                else "n/a"
-                for lays in (trained_on, held_out)
-            ]
-            wall = np.mean([r["wall_s"] for r in runs])
-            lines.append(f"| {name} | {b} | {len(evals)} | {cells[0]} | {cells[1]} | {wall:.0f} |")
+            if evals:
+                c = cells(evals)
+                wall = np.mean([r["wall_s"] for r in runs])
+                lines.append(f"| {name} | {b} | {len(evals)} | {c[0]} | {c[1]} | {wall:.0f} |")
     return lines
 
 
@@ -675,7 +692,8 @@ def write_report(
         figs.append(sweep_fig)
     if references or reference_note:
         lines += ["", "## Reference learners (Stable-Baselines3; their own buffers, not in the verdict)", ""]
-        lines += reference_table(references or {}, budgets, trained_on, held_out, reps) if references else []
+        if references:
+            lines += reference_table(references, budgets, trained_on, held_out, reps, data, variants)
         lines += [f"- {reference_note}"] if reference_note else []
     lines += ["", "## Wall time per run", ""] + wall_table(groups)
     lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
