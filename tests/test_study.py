@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from vcep_mj.study import Job, LocalBackend, checkpoint_path, group_jobs, plan, run_job, run_study
+from vcep_mj.study.references import sb3_version
 from vcep_mj.study.results import assemble
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -413,6 +414,8 @@ def test_quick_version_of_each_shipped_study_runs_and_reports(tmp_path, study):
         assert (out / "capacity_sweep_12.png").stat().st_size > 0
     if study in ("tuned", "generalise"):
         assert "## Reference learners" in report  # SB3 rows, or the note that it is not installed
+    if study == "tuned" and sb3_version() is not None:  # its one reference trained: beside the variants
+        assert "| sb3_td3 | " in report and "| DDPG-vcep (this study) | " in report
     # Every shipped study but `paper` takes the tuned preset, told the path: so are the second rules.
     assert "- Learner: preset `tuned`" in report and "| scripted baseline, path bearing | (none) | 2 |" in report
     if study == "generalise":
