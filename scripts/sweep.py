@@ -263,6 +263,20 @@ SATURATION = {
     "c100k_pretanh0.001": {"buffer_c0": 100_000, "actor_pre_tanh_penalty": 0.001},
 }
 
+# saturation_world (session 15): the penalty joined the preset on `default` alone (sweep `saturation`),
+# and the preset's main use is the random world, where it was never checked. Here the preset as it is
+# (`pretanh0.001`) beside the same preset without the penalty (`no_penalty`, trained again on this code:
+# its definition is `clearance_suite`'s `clear03`, so the two runs' curves should agree bit for bit) and
+# with 0.01, on `clearance_suite`'s three validation worlds, seeds 0-4, 2000 episodes. Rule (written
+# before it ran): the preset keeps 0.001 if its final validation success (the mean of the three worlds)
+# and its AUC are each at most 0.02 below `no_penalty`'s (the tolerance of `saturation`'s rule at 100k);
+# if 0.001 falls short and 0.01 passes, 0.01 replaces it; if neither passes, the penalty leaves the preset.
+SATURATION_WORLD = {
+    "no_penalty": {},
+    "pretanh0.001": {"actor_pre_tanh_penalty": 0.001},
+    "pretanh0.01": {"actor_pre_tanh_penalty": 0.01},
+}
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -323,6 +337,12 @@ SWEEPS["clearance_replicate"] = dataclasses.replace(
     SWEEPS["clearance_suite"], out=Path("studies/sweep_clearance_replicate"), first_seed=5
 )
 SWEEPS["saturation"] = Sweep(SATURATION_BASE, SATURATION, 500, 10, Path("studies/sweep_saturation"), seeds=10)
+SWEEPS["saturation_world"] = dataclasses.replace(
+    SWEEPS["clearance_suite"],
+    base={**LEARNER_BASE, **CLEARANCE["clear03"]},
+    rows=SATURATION_WORLD,
+    out=Path("studies/sweep_saturation_world"),
+)
 
 
 def sweep_jobs(
@@ -366,8 +386,8 @@ def section(
         )
         where = (
             f"Training on `{sweep.layout}` (each row's own world), validation on the same fresh `random` layouts "
-            f"for every row, from two worlds ({worlds}; evaluation seed stream, the score their mean); no held-out "
-            "layout is used."
+            f"for every row, from {len(sweep.validation)} worlds ({worlds}; evaluation seed stream, the score "
+            "their mean); no held-out layout is used."
         )
     elif sweep.layout == "default":
         where = "Training and evaluation on the `default` layout only."
@@ -462,6 +482,9 @@ def main() -> int:
         "For `saturation` (written before it ran): a pre-tanh penalty joins the preset if at C0 2000 it leaves "
         "fewer seeds at final success 0 than `c2000`, and at 100k its final and AUC are each at most 0.02 below "
         "`c100k`'s; of two, the one that loses fewer seeds, a tie to the higher AUC at 2000. "
+        "For `saturation_world` (written before it ran): the preset keeps its penalty of 0.001 if on the random "
+        "world its final validation success (the mean of three worlds) and AUC are each at most 0.02 below "
+        "`no_penalty`'s; if it falls short and 0.01 passes, 0.01 replaces it; if neither passes, the penalty leaves. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
