@@ -275,6 +275,14 @@ SATURATION_WORLD = {
     "no_penalty": {},
     "pretanh0.001": {"actor_pre_tanh_penalty": 0.001},
     "pretanh0.01": {"actor_pre_tanh_penalty": 0.01},
+    # Added while the rows above ran, before any had finished: the `generalise` study (held-out suite, a
+    # measurement) rerun with the penalty scored its C0 2000 variants lower at 1000 and 2000 episodes
+    # than session 13's run without it (0.82-0.98 against 0.99-1.00). That suggested these rows; the
+    # rule decides on the validation worlds only. At the studies' capacity on the random world: a second
+    # condition (written before these ran): the preset keeps a penalty only if here, too, its final
+    # validation success and AUC are each at most 0.02 below `c2000_no_penalty`'s.
+    "c2000_no_penalty": {"buffer_c0": 2000, "capacity_gamma": 0.9},
+    "c2000_pretanh0.001": {"buffer_c0": 2000, "capacity_gamma": 0.9, "actor_pre_tanh_penalty": 0.001},
 }
 
 
@@ -484,7 +492,9 @@ def main() -> int:
         "`c100k`'s; of two, the one that loses fewer seeds, a tie to the higher AUC at 2000. "
         "For `saturation_world` (written before it ran): the preset keeps its penalty of 0.001 if on the random "
         "world its final validation success (the mean of three worlds) and AUC are each at most 0.02 below "
-        "`no_penalty`'s; if it falls short and 0.01 passes, 0.01 replaces it; if neither passes, the penalty leaves. "
+        "`no_penalty`'s; if it falls short and 0.01 passes, 0.01 replaces it; if neither passes, the penalty leaves; "
+        "and (added before its C0 2000 rows ran) only if at C0 2000 its final and AUC are each at most 0.02 below "
+        "`c2000_no_penalty`'s. "
         "With 3 seeds, differences of 0.1 are within the noise: this ranks, it does not prove. "
         "`held >= 0.80 after` counts the seeds that, once at 0.95, never fell below 0.80 later. `wall (s)` is "
         "the worker's wall time, which depends on how many jobs shared the 2 cores at the time (the "
