@@ -248,7 +248,7 @@ def reference_table(
     held_out: tuple,
     reps: int,
     data: dict | None = None,
-    variants: list[str] = (),
+    variants: list[str] | tuple[str, ...] = (),
 ) -> list[str]:
     """Final success of each reference learner at each budget it reached, on the training and
     held-out layouts; with `data`, the study's own variants at those budgets beside them (all the
