@@ -247,12 +247,12 @@ def reference_table(
     trained_on: tuple,
     held_out: tuple,
     reps: int,
-    data: dict | None = None,
-    variants: list[str] | tuple[str, ...] = (),
+    data: dict,
+    variants: list[str],
 ) -> list[str]:
     """Final success of each reference learner at each budget it reached, on the training and
-    held-out layouts; with `data`, the study's own variants at those budgets beside them (all the
-    study's seeds, the same evaluation)."""
+    held-out layouts, the study's own `variants` (from `data`, all its seeds, the same evaluation)
+    beside them."""
     lines = [
         "| learner | budget | seeds | success, training layout | success, held-out layouts | wall per run (s) |",
         "|---|---|---|---|---|---|",
@@ -268,8 +268,8 @@ def reference_table(
 
     reached = sorted({int(b) for runs in references.values() for r in runs for b in r["evals"]} & set(budgets))
     for b in reached:
-        for v in variants if data is not None else ():
-            evals = data.get(f"{v}/{b}", {}).get("evals", [])
+        for v in variants:
+            evals = data[f"{v}/{b}"]["evals"]
             if evals:
                 c = cells(evals)
                 lines.append(f"| DDPG-{v} (this study) | {b} | {len(evals)} | {c[0]} | {c[1]} | (lockstep groups) |")
