@@ -206,6 +206,20 @@ def test_damaged_study_files_are_recomputed_not_fatal(tmp_path):
     assert len(lines) == 2 and "1 unreadable line(s)" in lines[-1]
 
 
+def test_invocations_whose_jobs_were_all_computed_again_are_summarised(tmp_path):
+    # A study of 6 jobs run, then rerun in full under new settings (same code), then 2 jobs more:
+    # the report names the last two invocations (6 + 2 >= 8 jobs) and counts the first as superseded.
+    from vcep_mj.study.report import invocation_lines, record_invocation
+
+    log = tmp_path / "invocations.jsonl"
+    for command, jobs_run in (("first", 6), ("rerun", 6), ("more seeds", 2)):
+        record_invocation(log, command, jobs_run, 60.0, 2, 10)
+    lines = invocation_lines(log, 8)
+    assert [line.split("`")[1] for line in lines[:2]] == ["rerun", "more seeds"]
+    assert lines[2] == "- (1 earlier invocation(s) under this code computed jobs that were all computed again since.)"
+    assert len(invocation_lines(log)) == 3 and len(invocation_lines(log, 100)) == 3  # none summarised
+
+
 def test_a_corrupt_chain_checkpoint_reruns_the_chain(tmp_path):
     jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
     clean, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None)

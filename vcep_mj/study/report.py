@@ -487,11 +487,14 @@ def wall_table(groups: dict[tuple, list[dict]]) -> list[str]:
     return lines
 
 
-def invocation_lines(log_path: Path) -> list[str]:
-    """The recorded invocations that computed jobs under the current code, one line each."""
+def invocation_lines(log_path: Path, n_jobs: int | None = None) -> list[str]:
+    """The recorded invocations that computed jobs under the current code, one line each. With
+    `n_jobs` (the finished jobs reported), the newest invocations that together computed that many
+    are listed and older ones summarised: each invocation computes only the jobs missing then, so
+    those older ones' jobs were all computed again since (a study rerun under new settings)."""
     if not log_path.exists():
         return []
-    code, out, bad = code_fingerprint(), [], 0
+    code, records, bad = code_fingerprint(), [], 0
     for line in log_path.read_text().splitlines():
         try:
             r = json.loads(line)
@@ -500,14 +503,29 @@ def invocation_lines(log_path: Path) -> list[str]:
         except ValueError:  # a line cut by a killed process
             bad += bool(line.strip())
             continue
-        if r.get("code") != code:
-            continue
+        if r.get("code") == code:
+            records.append(r)
+    superseded = 0
+    if n_jobs is not None:
+        computed = 0
+        for i in range(len(records) - 1, -1, -1):
+            jobs_run = records[i].get("jobs_run")
+            computed += jobs_run if isinstance(jobs_run, int) else 0
+            if computed >= n_jobs:
+                superseded, records = i, records[i:]
+                break
+    out = []
+    for r in records:
         note = f" ({r['source']})" if r.get("source") else ""
         out.append(
             f"- Computed by: {r.get('date')}, `{r.get('command')}`: {r.get('jobs_run')} jobs in "
             f"{r.get('wall_min')} min on "
             f"{r.get('workers')} workers, groups of up to {r.get('group_size')} seeds "
             f"({r.get('machine')}){note}."
+        )
+    if superseded:
+        out.append(
+            f"- ({superseded} earlier invocation(s) under this code computed jobs that were all computed again since.)"
         )
     if bad:
         out.append(f"- ({bad} unreadable line(s) of {log_path.name} skipped.)")
@@ -662,7 +680,7 @@ def write_report(
         + f"all {len(results)} finished jobs, in {len(group_walls)} groups, took {sum(group_walls) / 60:.1f} min "
         f"of worker time (per group {min(group_walls, default=0):.0f} to {max(group_walls, default=0):.0f} s), "
         f"{sum(group_walls) / 60 / (os.cpu_count() or 1):.1f} min on this machine's {os.cpu_count()} cores at best.",
-        *invocation_lines(out / "jobs" / "invocations.jsonl"),
+        *invocation_lines(out / "jobs" / "invocations.jsonl", len(results)),
         code_line(results),
         f"- Evaluation: after the last training episode of each budget, {overrides['eval_episodes']} "
         "deterministic episodes (no exploration noise, start pose jittered per episode) per layout. "
