@@ -28,10 +28,11 @@ def main() -> None:
     )
     if listing.returncode != 0:
         raise SystemExit(f"git ls-tree {args.commit}: {listing.stderr.strip()}")
+    names = [name for name in listing.stdout.split() if name.endswith(".json")]
+    if not names:
+        raise SystemExit(f"{args.commit} has no job files in studies/{args.study}/jobs/")
     same = differ = missing = 0
-    for name in listing.stdout.split():
-        if not name.endswith(".json"):
-            continue
+    for name in names:
         shown = subprocess.run(["git", "show", f"{args.commit}:{name}"], capture_output=True, text=True)
         old = json.loads(shown.stdout)
         path = Path(name)
