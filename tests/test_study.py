@@ -220,6 +220,33 @@ def test_invocations_whose_jobs_were_all_computed_again_are_summarised(tmp_path)
     assert len(invocation_lines(log)) == 3 and len(invocation_lines(log, 100)) == 3  # none summarised
 
 
+def test_the_rules_evaluations_are_cached_per_code_and_equal_a_fresh_run(tmp_path):
+    # The report's scripted-baseline rows: read back from the study folder's cache when the code,
+    # settings and sensors are the same (no episode run), computed again when the code differs.
+    import vcep_mj.study.report as report
+
+    overrides = {**TINY, "eval_layouts": ["default"]}
+    cache = tmp_path / "baselines.json"
+    fresh = report.baseline_evals([0, 1], overrides)
+    first = report.baseline_evals([0], overrides, cache=cache)
+    both = report.baseline_evals([0, 1], overrides, cache=cache)  # seed 0 read back, seed 1 added
+    assert first == fresh[:1] and both == fresh
+    guided = report.baseline_evals([0], overrides, guided=True, cache=cache)  # its own entry
+    assert guided == report.baseline_evals([0], overrides, guided=True)
+    stored = json.loads(cache.read_text())
+    assert len(stored["runs"]) == 2 and stored["code"] == report.code_fingerprint()
+
+    stored["runs"] = {k: {s: {**row, "default": {**row["default"], "success": -1.0}} for s, row in v.items()}
+                      for k, v in stored["runs"].items()}  # fmt: skip
+    cache.write_text(json.dumps(stored))  # a tampered cache under this code is what is returned...
+    assert report.baseline_evals([0], overrides, cache=cache)[0]["default"]["success"] == -1.0
+    cache.write_text(json.dumps({**stored, "code": "other code"}))  # ...but not under other code
+    assert report.baseline_evals([0], overrides, cache=cache) == fresh[:1]
+    cache.write_text("{not json")  # damaged: computed again and rewritten
+    assert report.baseline_evals([1], overrides, cache=cache) == fresh[1:]
+    assert json.loads(cache.read_text())["code"] == report.code_fingerprint()
+
+
 def test_a_corrupt_chain_checkpoint_reruns_the_chain(tmp_path):
     jobs = plan(["nature", "other"], [0], [6], TINY, tmp_path)
     clean, _ = run_study(tmp_path, jobs, LocalBackend(workers=1), log=lambda *_: None)

@@ -329,28 +329,49 @@ def learner_line(overrides: dict, preset: str | None = None) -> str:
     )
 
 
-def baseline_evals(seeds: list[int], overrides: dict, guided: bool = False) -> list[dict]:
+def baseline_evals(seeds: list[int], overrides: dict, guided: bool = False, cache: Path | None = None) -> list[dict]:
     """The scripted baseline (the paper's rules; with `guided`, the same rules steering to the known
-    map's path bearing, `baseline.GUIDED_SENSORS`) under the same evaluation protocol, per seed."""
+    map's path bearing, `baseline.GUIDED_SENSORS`) under the same evaluation protocol, per seed.
+
+    With `cache` (a JSON file, the study folder's `baselines.json`), a seed already evaluated under
+    the same code fingerprint, study settings and sensors is read back instead of run again (the
+    rules are deterministic: the same numbers, bit for bit; tests/test_study.py), and the new ones
+    are added: a `--report-only` on a large suite then runs no episode (27 layouts x 20 episodes x
+    5 seeds x 2 rule sets take minutes). A cache from other code is ignored and replaced."""
     from vcep_mj.baseline import GUIDED_SENSORS, SENSORS, ScriptedPolicy
     from vcep_mj.config import Config
     from vcep_mj.training import evaluate, make_env
 
+    key = json.dumps({"overrides": overrides, "guided": guided}, sort_keys=True)
+    code = code_fingerprint()
+    stored: dict = {}
+    if cache is not None and cache.exists():
+        try:
+            stored = json.loads(cache.read_text())
+        except (OSError, ValueError):
+            stored = {}  # unreadable: computed again and rewritten
+        if not isinstance(stored, dict) or stored.get("code") != code or not isinstance(stored.get("runs"), dict):
+            stored = {}
+    done: dict = stored.get("runs", {}).get(key, {})
     cfg = Config.from_dict({**Config().to_dict(), **overrides})
     sensors = GUIDED_SENSORS if guided else SENSORS
-    envs = {layout: make_env(cfg, layout=layout, **sensors) for layout in cfg.eval_layouts}
+    envs: dict = {}
     out = []
     for seed in seeds:
+        if str(seed) in done:
+            out.append(done[str(seed)])
+            continue
+        envs = envs or {layout: make_env(cfg, layout=layout, **sensors) for layout in cfg.eval_layouts}
         policy = ScriptedPolicy()
-        out.append(
-            {
-                "seed": seed,
-                **{
-                    lay: evaluate(e, policy, cfg.eval_episodes, seed, reset_policy=policy.reset)
-                    for lay, e in envs.items()
-                },
-            }
-        )
+        row = {
+            "seed": seed,
+            **{lay: evaluate(e, policy, cfg.eval_episodes, seed, reset_policy=policy.reset) for lay, e in envs.items()},
+        }
+        done[str(seed)] = row
+        out.append(row)
+    if cache is not None and envs:  # something new was computed
+        runs = {**stored.get("runs", {}), key: done}
+        atomic_write_text(cache, json.dumps({"code": code, "runs": runs}, sort_keys=True))
     return out
 
 
@@ -646,9 +667,10 @@ def write_report(
     eval_layouts = tuple(overrides.get("eval_layouts", EVAL_LAYOUTS))
     trained_on = tuple(lay for lay in eval_layouts if lay == train_layout)
     held_out = tuple(lay for lay in eval_layouts if lay != train_layout)
-    baselines = {"scripted_baseline": baseline_evals(seeds, overrides)}
+    cache = out / "baselines.json"  # the rules' evaluations, kept for the next report of this study
+    baselines = {"scripted_baseline": baseline_evals(seeds, overrides, cache=cache)}
     if overrides.get("path_guidance"):  # the learner is told the path: so are these rules
-        baselines["scripted_baseline_path"] = baseline_evals(seeds, overrides, guided=True)
+        baselines["scripted_baseline_path"] = baseline_evals(seeds, overrides, guided=True, cache=cache)
     rows_train, md_train = tables(data, variants, budgets, trained_on, reps, baselines) if trained_on else ([], [])
     curve_columns, md_curve = training_table(data, variants, budgets, reps)
     for row in rows_train:
