@@ -13,8 +13,10 @@ Writes into the study folder (default `studies/<study>`, `studies/quick` with --
 per budget (reward per episode, smoothed, mean and 95% t-interval over seeds), a capacity figure,
 `results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
 CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
-machine, versions and the command. `--report docs/results/paper.md` also writes the report there (with
-copies of its figures), and `--index docs/RESULTS.md` rewrites the index of the reports in that folder.
+machine, versions and the command, and `baselines.json` (the scripted rules' evaluations, reused by
+the next report under the same code). `--report docs/results/paper.md` also writes the report there
+(with copies of its figures), and `--index docs/RESULTS.md` rewrites the index of the reports in that
+folder.
 Started again, a study skips the jobs it has finished (`jobs/*.json`). Seeds of the same job train
 together in one worker, `--group-size` at a time, in lockstep (`vcep_mj.training.train_episodes`:
 each seed computes what it would alone). See `vcep_mj.study.plan` for the work plan; the tables,
