@@ -236,10 +236,10 @@ def test_the_rules_evaluations_are_cached_per_code_and_equal_a_fresh_run(tmp_pat
     stored = json.loads(cache.read_text())
     assert len(stored["runs"]) == 2 and stored["code"] == report.code_fingerprint()
 
-    stored["runs"] = {k: {s: {**row, "default": {**row["default"], "success": -1.0}} for s, row in v.items()}
+    stored["runs"] = {k: {s: {**row, "default": {**row["default"], "success_rate": -1.0}} for s, row in v.items()}
                       for k, v in stored["runs"].items()}  # fmt: skip
     cache.write_text(json.dumps(stored))  # a tampered cache under this code is what is returned...
-    assert report.baseline_evals([0], overrides, cache=cache)[0]["default"]["success"] == -1.0
+    assert report.baseline_evals([0], overrides, cache=cache)[0]["default"]["success_rate"] == -1.0
     cache.write_text(json.dumps({**stored, "code": "other code"}))  # ...but not under other code
     assert report.baseline_evals([0], overrides, cache=cache) == fresh[:1]
     cache.write_text("{not json")  # damaged: computed again and rewritten
