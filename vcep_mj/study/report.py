@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vcep_mj.fileio import append_line, atomic_write_text
+from vcep_mj.fileio import append_line, atomic_write_json, atomic_write_text
 from vcep_mj.study.plan import EVAL_LAYOUTS, code_fingerprint, fixed_capacity
 from vcep_mj.study.results import (
     METRICS,
@@ -371,7 +371,7 @@ def baseline_evals(seeds: list[int], overrides: dict, guided: bool = False, cach
         out.append(row)
     if cache is not None and envs:  # something new was computed
         runs = {**stored.get("runs", {}), key: done}
-        atomic_write_text(cache, json.dumps({"code": code, "runs": runs}, sort_keys=True))
+        atomic_write_json(cache, {"code": code, "runs": runs}, indent=None)
     return out
 
 
