@@ -326,6 +326,30 @@ def test_the_code_fingerprint_ignores_docstrings_and_comments_not_code_or_versio
     assert code_fingerprint(package, versions) != changed
 
 
+def test_generalise_scaled_repeats_two_sweep_generalise_jobs_exactly():
+    """`generalise_scaled`'s file says its nature chain is `sweep_generalise`'s fixed32000 and its
+    fixed128000 that study's fixed128000: the same Config, evaluations and curve, so the same numbers."""
+    from vcep_mj.study.definition import load_study
+    from vcep_mj.study.plan import job_config
+
+    def jobs(name, tmp):
+        study = load_study(name)
+        planned = plan(list(study.variants), list(study.seeds), list(study.budgets), study.run_overrides(), tmp)
+        return {j.job_id: j for j in planned}
+
+    scaled, swept = jobs("generalise_scaled", Path("a")), jobs("sweep_generalise", Path("b"))
+    for mine, theirs in (("nature", "fixed32000"), ("fixed128000", "fixed128000")):
+        a, b = scaled[f"{mine}_seed3"], swept[f"{theirs}_seed3"]
+        assert job_config(a) == job_config(b)
+        assert (a.eval_at, a.curve_at, a.first_episode, a.last_episode) == (
+            b.eval_at,
+            b.curve_at,
+            b.first_episode,
+            b.last_episode,
+        )
+    assert job_config(scaled["vcep_seed0"]).buffer_c0 == 32000
+
+
 def test_shipped_study_files_load():
     from vcep_mj.layouts import HELDOUT_SUITE
     from vcep_mj.study.definition import load_study, study_names
