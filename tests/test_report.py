@@ -56,6 +56,7 @@ def test_tables_give_the_iqm_of_known_scores_and_the_baseline_row():
     data = _data(0.0)
     constant = _evals([3.0] * 8)
     data["nature/10"]["evals"] = constant
+    data["other/10"]["evals"] = _evals([10.0] * 7 + [0.0])  # success 1 but one seed's 0
     rows, lines = tables(
         data,
         ["nature", "other", "vcep"],
@@ -71,7 +72,11 @@ def test_tables_give_the_iqm_of_known_scores_and_the_baseline_row():
     assert lines[3].startswith("| scripted baseline, path bearing | (none) | 3 |")
     assert by_variant["nature"]["return"] == 3.0 and by_variant["nature"]["return_lo"] == 3.0
     assert "p_vcep_better" in by_variant["nature"] and "p_vcep_better" not in by_variant["vcep"]
+    # The IQM drops the failing seed with the worst quarter; the mean beside it does not.
+    assert by_variant["other"]["success_rate"] == 1.0 and by_variant["other"]["success_mean"] == 0.875
+    assert by_variant["nature"]["success_mean"] == by_variant["nature"]["success_rate"] == 0.3
     assert lines[0].startswith("| variant | budget | seeds | success_rate | return")
+    assert lines[0].endswith("| spl | success, mean | P(vcep > this), return |")
     assert len(lines) == 2 + 2 + 3  # header, rule, two baselines, three variants
     columns, md = training_table(data, ["nature", "vcep"], [10], reps=200)
     assert set(columns) == {("nature", 10), ("vcep", 10)} and len(md) == 4
@@ -241,10 +246,13 @@ def test_the_index_quotes_where_vcep_lands_on_a_capacity_sweep(tmp_path):
 def test_reference_rows_stand_beside_the_variants_at_the_budgets_the_references_reached():
     from vcep_mj.study.report import reference_table
 
-    # Success 1.0 on `default` and 0.0 held out for every DDPG seed; the reference 0.5 and 0.25.
+    # Success 1.0 on `default` for every DDPG seed, and held out 1.0 but for seed 0's 0.0: an IQM
+    # of 1.00 that the mean of 0.75 shows is not every seed. The reference: 0.5 and 0.25.
     data = {
         f"{v}/{b}": {
-            "evals": [{"seed": s, "default": {"success_rate": 1.0}, "g01": {"success_rate": 0.0}} for s in range(4)]
+            "evals": [
+                {"seed": s, "default": {"success_rate": 1.0}, "g01": {"success_rate": float(s > 0)}} for s in range(4)
+            ]
         }
         for v in ("nature", "vcep")
         for b in (100, 250, 1000)
@@ -270,8 +278,10 @@ def test_reference_rows_stand_beside_the_variants_at_the_budgets_the_references_
         ("| DDPG-vcep (this study)", "250"),
         ("| sb3_td3_64", "250"),
     ]
-    assert rows[0][2:5] == ["4", "1.00 [1.00, 1.00]", "0.00 [0.00, 0.00]"]
-    assert rows[2][2:6] == ["3", "0.50 [0.50, 0.50]", "0.25 [0.25, 0.25]", "61 |"]
+    assert rows[0][2:4] == ["4", "1.00 [1.00, 1.00]"]
+    assert rows[0][4].startswith("1.00 [") and rows[0][5].startswith("0.75 [")
+    assert rows[0][6] == "(lockstep groups) |"
+    assert rows[2][2:7] == ["3", "0.50 [0.50, 0.50]", "0.25 [0.25, 0.25]", "0.25 [0.25, 0.25]", "61 |"]
 
 
 def test_the_index_flags_a_shipped_studys_report_whose_learner_is_not_todays(tmp_path):

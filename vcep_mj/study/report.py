@@ -157,7 +157,7 @@ def capacity_sweep(
         curves = any(data[key]["success_curve"])
         return {
             "iqm": stratified_bootstrap_ci(final, iqm, reps=reps),
-            "mean": stratified_bootstrap_ci(final, lambda x: float(np.mean(x)), reps=reps),
+            "mean": stratified_bootstrap_ci(final, _mean, reps=reps),
             "auc": stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None,
             "lost": unlearned_seeds(data, key, budget) if curves else None,
             "seeds": len(data[key]["evals"]),
@@ -251,19 +251,21 @@ def reference_table(
     variants: list[str],
 ) -> list[str]:
     """Final success of each reference learner at each budget it reached, on the training and
-    held-out layouts, the study's own `variants` (from `data`, all its seeds, the same evaluation)
-    beside them."""
+    held-out layouts (IQM over seeds, and the mean over seeds and layouts, which an IQM of 1.00
+    can hide a failing seed or layout behind), the study's own `variants` (from `data`, all its
+    seeds, the same evaluation) beside them."""
     lines = [
-        "| learner | budget | seeds | success, training layout | success, held-out layouts | wall per run (s) |",
-        "|---|---|---|---|---|---|",
+        "| learner | budget | seeds | success, training layout (IQM) | success, held-out layouts (IQM) "
+        "| success, held-out layouts (mean) | wall per run (s) |",
+        "|---|---|---|---|---|---|---|",
     ]
 
     def cells(evals: list[dict]) -> list[str]:
         return [
-            fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), iqm, reps=reps))
+            fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), stat, reps=reps))
             if lays
             else "n/a"
-            for lays in (trained_on, held_out)
+            for lays, stat in ((trained_on, iqm), (held_out, iqm), (held_out, _mean))
         ]
 
     reached = sorted({int(b) for runs in references.values() for r in runs for b in r["evals"]} & set(budgets))
@@ -272,13 +274,13 @@ def reference_table(
             evals = data[f"{v}/{b}"]["evals"]
             if evals:
                 c = cells(evals)
-                lines.append(f"| DDPG-{v} (this study) | {b} | {len(evals)} | {c[0]} | {c[1]} | (lockstep groups) |")
+                lines.append(f"| DDPG-{v} (this study) | {b} | {len(evals)} | {' | '.join(c)} | (lockstep groups) |")
         for name, runs in references.items():
             evals = [{"seed": r["seed"], **r["evals"][str(b)]} for r in runs if str(b) in r["evals"]]
             if evals:
                 c = cells(evals)
                 wall = np.mean([r["wall_s"] for r in runs])
-                lines.append(f"| {name} | {b} | {len(evals)} | {c[0]} | {c[1]} | {wall:.0f} |")
+                lines.append(f"| {name} | {b} | {len(evals)} | {' | '.join(c)} | {wall:.0f} |")
     return lines
 
 
@@ -423,16 +425,25 @@ def tables(
     baselines: dict[str, list[dict]],
 ):
     """Rows for the CSV and Markdown lines for one set of layouts; `baselines`: a scripted baseline's
-    evaluations per seed under its CSV name (`BASELINE_LABELS`)."""
+    evaluations per seed under its CSV name (`BASELINE_LABELS`). Each metric is an IQM over seeds;
+    the column `success, mean` (CSV `success_mean`) is the plain mean over seeds and layouts, which
+    shows a failing seed or layout that an IQM of 1.00 drops with the worst quarter."""
     rows, lines = [], []
-    head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | P(vcep > this), return |"
-    lines += [head, "|" + "---|" * (len(METRICS) + 4)]
-    for name, baseline in baselines.items():
-        cells, row = [], {"variant": name, "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
-        for metric in METRICS:
-            est, lo, hi = stratified_bootstrap_ci(score_matrix(baseline, layouts, metric), iqm, reps=reps)
-            row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
+    head = "| variant | budget | seeds | " + " | ".join(METRICS) + " | success, mean | P(vcep > this), return |"
+    lines += [head, "|" + "---|" * (len(METRICS) + 5)]
+
+    def scores(evals: list[dict], row: dict) -> list[str]:
+        cells = []
+        stats = [(metric, metric, iqm) for metric in METRICS] + [("success_mean", "success_rate", _mean)]
+        for key, metric, stat in stats:
+            est, lo, hi = stratified_bootstrap_ci(score_matrix(evals, layouts, metric), stat, reps=reps)
+            row.update({key: est, f"{key}_lo": lo, f"{key}_hi": hi})
             cells.append(fmt_ci(est, lo, hi))
+        return cells
+
+    for name, baseline in baselines.items():
+        row = {"variant": name, "budget": 0, "seeds": len(baseline), "layouts": " ".join(layouts)}
+        cells = scores(baseline, row)
         lines.append(f"| {BASELINE_LABELS[name]} | (none) | {len(baseline)} | " + " | ".join(cells) + " | |")
         rows.append(row)
     for b in budgets:
@@ -440,13 +451,10 @@ def tables(
         for v in variants:
             evals = data[f"{v}/{b}"]["evals"]
             if not evals:
-                lines.append(f"| DDPG-{v} | {b} | 0 | " + " | ".join("n/a" for _ in METRICS) + " | |")
+                lines.append(f"| DDPG-{v} | {b} | 0 | " + " | ".join("n/a" for _ in range(len(METRICS) + 1)) + " | |")
                 continue
-            cells, row = [], {"variant": v, "budget": b, "seeds": len(evals), "layouts": " ".join(layouts)}
-            for metric in METRICS:
-                est, lo, hi = stratified_bootstrap_ci(score_matrix(evals, layouts, metric), iqm, reps=reps)
-                row.update({metric: est, f"{metric}_lo": lo, f"{metric}_hi": hi})
-                cells.append(fmt_ci(est, lo, hi))
+            row = {"variant": v, "budget": b, "seeds": len(evals), "layouts": " ".join(layouts)}
+            cells = scores(evals, row)
             poi = ""
             if vcep_return is not None and v != "vcep" and len(vcep_return):
                 p, lo, hi = probability_of_improvement(vcep_return, score_matrix(evals, layouts, "return"), reps=reps)
@@ -455,6 +463,11 @@ def tables(
             lines.append(f"| DDPG-{v} | {b} | {len(evals)} | " + " | ".join(cells) + f" | {poi} |")
             rows.append(row)
     return rows, lines
+
+
+def _mean(x: np.ndarray) -> float:
+    """The mean of all scores (seeds x layouts), the statistic beside the IQM."""
+    return float(np.mean(x))
 
 
 def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:
