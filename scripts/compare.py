@@ -61,7 +61,15 @@ def _run(args, out: Path, jobs: list, backend) -> tuple[dict, dict]:
     """The jobs' results and errors: run what is missing, or with --report-only, nothing."""
     if not args.report_only:
         return run_study(out, jobs, backend, group_size=args.group_size)
-    results = load_done(out, jobs, log=lambda *_: None)
+    why: list[str] = []
+    results = load_done(out, jobs, log=why.append)
+    if not results:  # an empty report would replace the one on disk: say why instead
+        reasons = "; ".join(why[:2]) + (f"; and {len(why) - 2} more" if len(why) > 2 else "")
+        fail(
+            f"--report-only: none of the study's {len(jobs)} jobs is stored in {out / 'jobs'} for today's code "
+            f"and study definition ({reasons or 'no job files'}); no report written. "
+            "Run the study without --report-only to compute them."
+        )
     return results, {j.job_id: "not run yet (--report-only)" for j in jobs if j.job_id not in results}
 
 

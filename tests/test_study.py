@@ -505,3 +505,20 @@ def test_every_committed_sweep_job_matches_its_sweeps_definition():
         found = finished_jobs(script.sweep_jobs(name), ROOT / sweep.out)
         assert set(found) == stored, name
         assert all(len(r["job"]["seeds"]) == sweep.seeds for r in found.values()), name
+
+
+def test_report_only_without_a_stored_job_says_why_and_keeps_the_report(tmp_path):
+    """--report-only on a folder whose jobs are missing or from other code would write a report of
+    nothing over the one on disk; it stops with one line naming why, and the report is untouched."""
+    out, report = tmp_path / "study", tmp_path / "report.md"
+    report.write_text("the report of an earlier run\n")
+    cmd = [sys.executable, str(ROOT / "scripts" / "compare.py"), "--study", "tuned", "--quick", "--out", str(out)]
+    cmd += ["--report-only", "--report", str(report)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "none of the study's" in r.stderr and "no job files" in r.stderr
+    (out / "jobs").mkdir(parents=True)
+    stale = {"job": {}, "code": "0123456789abcdef", "curve": {}, "evals": {}}
+    (out / "jobs" / "vcep_seed0.json").write_text(json.dumps(stale))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "vcep_seed0: result from other code (0123456789abcdef" in r.stderr
+    assert report.read_text() == "the report of an earlier run\n" and len(r.stderr.strip().splitlines()) == 1
