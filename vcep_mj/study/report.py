@@ -787,7 +787,7 @@ def write_index(reports_dir: Path, index_path: Path) -> str:
     """`index_path` (docs/RESULTS.md): one section per study report `reports_dir/*.md` (as
     `--report` writes them), with its title, its wall-time and provenance lines, its verdicts and,
     for a capacity sweep, where vcep lands on it, linking to the report. Returns the Markdown."""
-    order = {"paper": 0, "tuned": 1, "generalise": 2, "sweep": 3, "sweep_generalise": 4}
+    order = {"paper": 0, "tuned": 1, "generalise": 2, "sweep": 3, "sweep_generalise": 4, "generalise_scaled": 5}
     found = [p for p in Path(reports_dir).glob("*.md") if p.resolve() != Path(index_path).resolve()]
     reports = sorted(found, key=lambda p: (order.get(p.stem, len(order)), p.stem))
     lines = [
