@@ -12,7 +12,8 @@
 Writes into the study folder (default `studies/<study>`, `studies/quick` with --quick): one figure
 per budget (reward per episode, smoothed, mean and 95% t-interval over seeds), a capacity figure,
 `results.md` and `results.csv` (final deterministic evaluation: IQM with stratified-bootstrap 95%
-CIs, probability that vcep beats nature and other), the same for the held-out layouts, wall times,
+CIs, the mean success beside it, probability that vcep beats nature and other), the same for the
+held-out layouts, wall times,
 machine, versions and the command, and `baselines.json` (the scripted rules' evaluations, reused by
 the next report under the same code). `--report docs/results/paper.md` also writes the report there
 (with copies of its figures), and `--index docs/RESULTS.md` rewrites the index of the reports in that
