@@ -8,6 +8,7 @@ import pytest
 from vcep_mj.study.stats import (
     iqm,
     mean_ci,
+    mean_score,
     probability_of_improvement,
     smooth,
     stratified_bootstrap_ci,
@@ -18,6 +19,16 @@ from vcep_mj.study.stats import (
 def test_iqm_is_mean_of_middle_half():
     assert iqm(np.array([0, 1, 2, 3, 4, 5, 6, 100])) == pytest.approx(np.mean([2, 3, 4, 5]))
     assert iqm(np.arange(4)) == pytest.approx(1.5)
+
+
+def test_mean_score_counts_what_the_iqm_drops():
+    # one lost seed of eight: the IQM trims it away, the mean does not
+    scores = np.array([1, 1, 1, 1, 1, 1, 1, 0], dtype=float)
+    assert iqm(scores) == 1.0
+    assert mean_score(scores) == pytest.approx(7 / 8)
+    assert mean_score(np.array([[0.0, 1.0], [1.0, 1.0]])) == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="shape"):
+        mean_score(np.zeros((2, 2, 2)))
 
 
 def test_bootstrap_ci_brackets_estimate_and_narrows_with_more_runs():

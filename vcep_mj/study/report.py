@@ -34,6 +34,7 @@ from vcep_mj.study.results import (
 from vcep_mj.study.stats import (
     iqm,
     mean_ci,
+    mean_score,
     probability_of_improvement,
     smooth,
     stratified_bootstrap_ci,
@@ -157,7 +158,7 @@ def capacity_sweep(
         curves = any(data[key]["success_curve"])
         return {
             "iqm": stratified_bootstrap_ci(final, iqm, reps=reps),
-            "mean": stratified_bootstrap_ci(final, _mean, reps=reps),
+            "mean": stratified_bootstrap_ci(final, mean_score, reps=reps),
             "auc": stratified_bootstrap_ci(auc, iqm, reps=reps) if len(auc) else None,
             "lost": unlearned_seeds(data, key, budget) if curves else None,
             "seeds": len(data[key]["evals"]),
@@ -265,7 +266,7 @@ def reference_table(
             fmt_ci(*stratified_bootstrap_ci(score_matrix(evals, lays, "success_rate"), stat, reps=reps))
             if lays
             else "n/a"
-            for lays, stat in ((trained_on, iqm), (held_out, iqm), (held_out, _mean))
+            for lays, stat in ((trained_on, iqm), (held_out, iqm), (held_out, mean_score))
         ]
 
     reached = sorted({int(b) for runs in references.values() for r in runs for b in r["evals"]} & set(budgets))
@@ -434,7 +435,7 @@ def tables(
 
     def scores(evals: list[dict], row: dict) -> list[str]:
         cells = []
-        stats = [(metric, metric, iqm) for metric in METRICS] + [("success_mean", "success_rate", _mean)]
+        stats = [(metric, metric, iqm) for metric in METRICS] + [("success_mean", "success_rate", mean_score)]
         for key, metric, stat in stats:
             est, lo, hi = stratified_bootstrap_ci(score_matrix(evals, layouts, metric), stat, reps=reps)
             row.update({key: est, f"{key}_lo": lo, f"{key}_hi": hi})
@@ -463,11 +464,6 @@ def tables(
             lines.append(f"| DDPG-{v} | {b} | {len(evals)} | " + " | ".join(cells) + f" | {poi} |")
             rows.append(row)
     return rows, lines
-
-
-def _mean(x: np.ndarray) -> float:
-    """The mean of all scores (seeds x layouts), the statistic beside the IQM."""
-    return float(np.mean(x))
 
 
 def verdict(data: dict, budgets: list[int], scores, reps: int) -> list[str]:

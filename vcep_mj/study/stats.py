@@ -33,6 +33,12 @@ def iqm(scores: np.ndarray) -> float:
     return float(x[cut : x.size - cut].mean())
 
 
+def mean_score(scores: np.ndarray) -> float:
+    """The plain mean over all runs and tasks, the statistic reports give beside the IQM: unlike the
+    IQM it counts every lost seed and failed layout."""
+    return float(_as_matrix(scores).mean())
+
+
 def stratified_bootstrap_ci(
     scores: np.ndarray,
     statistic: Callable[[np.ndarray], float] = iqm,
