@@ -220,6 +220,25 @@ def test_invocations_whose_jobs_were_all_computed_again_are_summarised(tmp_path)
     assert len(invocation_lines(log)) == 3 and len(invocation_lines(log, 100)) == 3  # none summarised
 
 
+def test_an_invocation_names_the_cpu_that_computed_it(tmp_path):
+    # Two x86_64 hosts can round differently (README, Determinism), so the record names the CPU and
+    # the SIMD torch dispatches to, and the report's `Computed by` line carries it.
+    import platform
+
+    import torch
+
+    from vcep_mj.study.report import invocation_lines, machine, record_invocation
+
+    log = tmp_path / "invocations.jsonl"
+    record_invocation(log, "python scripts/compare.py", 3, 90.0, 2, 10)
+    record = json.loads(log.read_text())
+    capability = torch.backends.cpu.get_cpu_capability()
+    assert record["machine"] == machine()
+    assert record["machine"].startswith(f"{platform.machine()}, {os.cpu_count()} cores, ")
+    assert record["machine"].endswith(f"torch CPU capability {capability}")
+    assert f"torch CPU capability {capability}" in invocation_lines(log)[0]
+
+
 def test_the_rules_evaluations_are_cached_per_code_and_equal_a_fresh_run(tmp_path):
     # The report's scripted-baseline rows: read back from the study folder's cache when the code,
     # settings and sensors are the same (no episode run), computed again when the code differs.
