@@ -526,6 +526,38 @@ def test_every_committed_sweep_job_matches_its_sweeps_definition():
         assert all(len(r["job"]["seeds"]) == sweep.seeds for r in found.values()), name
 
 
+def test_check_rerun_retrains_a_commits_chains_and_finds_the_episode_that_differs(tmp_path):
+    """`check_rerun.py --retrain N` trains the stored chains' first N episodes again: the code that
+    computed them on this machine gives their returns bit for bit; a stored return changed by hand
+    is named with the episode where it differs."""
+    jobs = plan(["nature", "vcep"], [0, 1], [4], TINY, tmp_path / "studies" / "t")
+    _, errors = run_study(tmp_path / "studies" / "t", jobs, LocalBackend(workers=1), log=lambda *_: None)
+    assert not errors
+
+    def commit(message):
+        git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+        subprocess.run([*git, "add", "studies/t/jobs"], check=True, capture_output=True)
+        subprocess.run([*git, "commit", "-qm", message], check=True, capture_output=True)
+        return subprocess.run([*git, "rev-parse", "HEAD"], check=True, capture_output=True, text=True).stdout.strip()
+
+    def check(rev):
+        cmd = [sys.executable, str(ROOT / "scripts" / "check_rerun.py"), "t", rev, "--retrain", "3"]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return r.stdout
+
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    first = commit("jobs")
+    assert "retrained: 4 of 4 chains equal the stored returns over episodes 1..3" in check(first)
+    path = tmp_path / "studies" / "t" / "jobs" / "vcep_seed1.json"
+    result = json.loads(path.read_text())
+    result["curve"]["return"][1] += 1e-12  # episode 2, one part in 1e13
+    path.write_text(json.dumps(result))
+    out = check(commit("a return changed"))
+    assert "vcep_seed1.json: retrained return differs from episode 2" in out
+    assert "retrained: 3 of 4 chains equal" in out
+
+
 def test_report_only_without_a_stored_job_says_why_and_keeps_the_report(tmp_path):
     """--report-only on a folder whose jobs are missing or from other code would write a report of
     nothing over the one on disk; it stops with one line naming why, and the report is untouched."""
