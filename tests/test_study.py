@@ -146,6 +146,18 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     assert "this invocation ran 8 jobs in" in report
 
 
+def test_a_branch_starts_when_its_checkpoint_is_written_not_when_its_chains_group_ends(tmp_path):
+    """An `other` branch needs only its nature chain's checkpoint at half its budget: on two workers it
+    trains (and finishes) while its chain is still training the rest of a much longer budget."""
+    jobs = {j.job_id: j for j in plan(["nature", "other"], [0], [20], TINY, tmp_path)}
+    chain = dataclasses.replace(jobs["nature_seed0"], last_episode=80)  # checkpoint at 10 of 80
+    order = []
+    _, errors = run_study(tmp_path, [chain, jobs["other_b20_seed0"]], LocalBackend(workers=2), log=order.append)
+    assert not errors, errors
+    finished = [line.split()[1].rstrip(":") for line in order if line.startswith("[")]
+    assert finished == ["other_b20_seed0", "nature_seed0"], order
+
+
 def test_ray_backend_equals_local_backend(tmp_path):
     ray = __import__("pytest").importorskip("ray")
     from vcep_mj.study import RayBackend

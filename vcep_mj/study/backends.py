@@ -53,7 +53,9 @@ class LocalBackend:
 
             launch()
             while running:
-                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                # Not only when a group finishes: a branch group is ready as soon as the checkpoints
+                # it starts from are written, which is part-way through its chains' group.
+                done, _ = wait(list(running), timeout=READY_POLL_S, return_when=FIRST_COMPLETED)
                 for future in done:
                     g = running.pop(future)
                     try:
@@ -68,6 +70,11 @@ class LocalBackend:
                                 on_done(job.job_id, None, message)
                 launch()
             _never_started(pending, on_done)
+
+
+READY_POLL_S = 5.0
+"""How often a backend looks for branch groups whose start checkpoints have appeared while other
+groups run (a study of 2000-episode chains waits at most this long, not for a whole group)."""
 
 
 def _ready(group: list[Job]) -> bool:
@@ -106,7 +113,9 @@ class RayBackend:
             if not running:
                 _never_started(pending, on_done)
                 return
-            done, _ = ray.wait(list(running), num_returns=1)
+            done, _ = ray.wait(list(running), num_returns=1, timeout=READY_POLL_S)
+            if not done:
+                continue
             g = running.pop(done[0])
             try:
                 for result in ray.get(done[0]):
