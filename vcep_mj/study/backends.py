@@ -209,8 +209,8 @@ def plan_groups(jobs: list[Job], group_size: int, workers: int) -> list[list[Job
     spread over at least `workers` groups where groups of `group_size` would leave workers idle:
     5 seeds of nature and vcep chains make one group of 10 at the default size, which trains on one
     core while the branches wait for it; two groups of 5 use both. The branches keep `group_size`
-    (they start as their chains finish). Grouping changes no job's numbers (lockstep agents compute
-    what they would alone: tests/test_training.py)."""
+    (each starts once the checkpoints it branches from are written). Grouping changes no job's
+    numbers (lockstep agents compute what they would alone: tests/test_training.py)."""
     starters = [j for j in jobs if j.start_checkpoint is None]
     later = [j for j in jobs if j.start_checkpoint is not None]
     size = group_size
