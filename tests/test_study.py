@@ -146,11 +146,16 @@ def test_quick_study_writes_figures_tables_and_report(tmp_path):
     assert "this invocation ran 8 jobs in" in report
 
 
-def test_a_branch_starts_when_its_checkpoint_is_written_not_when_its_chains_group_ends(tmp_path):
+def test_a_branch_starts_when_its_checkpoint_is_written_not_when_its_chains_group_ends(tmp_path, monkeypatch):
     """An `other` branch needs only its nature chain's checkpoint at half its budget: on two workers it
-    trains (and finishes) while its chain is still training the rest of a much longer budget."""
+    trains (and finishes) while its chain is still training the rest of a much longer budget. The
+    poll is made short so that the margin is the chain's 390 episodes against the branch's 10 and a
+    worker's start, not the poll interval."""
+    from vcep_mj.study import backends
+
+    monkeypatch.setattr(backends, "READY_POLL_S", 0.2)
     jobs = {j.job_id: j for j in plan(["nature", "other"], [0], [20], TINY, tmp_path)}
-    chain = dataclasses.replace(jobs["nature_seed0"], last_episode=80)  # checkpoint at 10 of 80
+    chain = dataclasses.replace(jobs["nature_seed0"], last_episode=400)  # checkpoint at 10 of 400
     order = []
     _, errors = run_study(tmp_path, [chain, jobs["other_b20_seed0"]], LocalBackend(workers=2), log=order.append)
     assert not errors, errors
